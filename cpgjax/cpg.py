@@ -1,0 +1,178 @@
+"""SO(2) central pattern generator (paper Sec. III.A, Eq. 1; Table II).
+
+The oscillator is two neurons with the rotation-scaled weight matrix
+``W = alpha * [[cos phi, sin phi], [-sin phi, cos phi]]`` and the update
+``a(t+1) = W @ tanh(a(t))``.  The signal fed to the RBF layer is the activation ``a``
+itself (pre-tanh); with ``alpha = 1.1`` its amplitude is about 0.648.
+
+Every episode starts at a random phase: the oscillator is started at ``(0.2, 0)`` and
+warmed up for ``400 + U{1..400}`` steps.  Additive white Gaussian noise on the signal is
+drawn fresh every step and never feeds back into the oscillator state.
+
+Everything here is a pure ``jax.numpy`` function of its arguments and runs under ``jit``
+and ``vmap``.  The parameter sets are indexed by integer so an experiment can draw a set
+per evaluation inside traced code.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cpgjax._checks import check_range
+
+SET_NAMES: tuple[str, ...] = ("nominal", "medium", "high")
+"""Names of the paper's CPG parameter sets (Table II), in index order."""
+
+PARAMETER_SETS: dict[str, tuple[float, float]] = {
+    "nominal": (0.06 * math.pi, 1.1),
+    "medium": (0.08 * math.pi, 1.1),
+    "high": (0.10 * math.pi, 1.1),
+}
+"""``name -> (phi, alpha)`` of the paper's Table II."""
+
+A0 = (0.2, 0.0)
+WARMUP_MIN = 401
+WARMUP_MAX = 800
+
+
+class Signal(NamedTuple):
+    """The CPG output one episode sees.
+
+    ``delayed[t]`` is the oscillator output ``delay`` steps before ``current[t]`` (with
+    the same noise sample that step had), which is what the delayed RBF kernels read.
+    """
+
+    current: jax.Array  # [T, 2]
+    delayed: jax.Array  # [T, 2]
+
+
+def validate(phi: float, alpha: float, noise_sigma: float = 0.0) -> None:
+    """Raise ValueError for an oscillator setting outside the allowed range."""
+    check_range("phi", phi, low=-math.pi, high=math.pi, low_open=True, high_open=True)
+    check_range("alpha", alpha, low=0.0, low_open=True)
+    check_range("noise sigma", noise_sigma, low=0.0)
+
+
+def weight_matrix(phi: jax.Array, alpha: jax.Array) -> jax.Array:
+    """The 2x2 SO(2) weight matrix ``alpha * R(phi)`` of Eq. 1."""
+    c, s = jnp.cos(phi), jnp.sin(phi)
+    return alpha * jnp.array([[c, s], [-s, c]])
+
+
+def step(a: jax.Array, w: jax.Array) -> jax.Array:
+    """One oscillator update ``a(t+1) = W tanh(a(t))``."""
+    return w @ jnp.tanh(a)
+
+
+def trajectory(phi: jax.Array, alpha: jax.Array, length: int, a0=A0) -> jax.Array:
+    """Activations ``a(1) .. a(length)`` from ``a(0) = a0``, shape ``[length, 2]``."""
+    w = weight_matrix(phi, alpha)
+
+    def body(a, _):
+        a = step(a, w)
+        return a, a
+
+    _, traj = jax.lax.scan(body, jnp.asarray(a0, dtype=w.dtype), None, length=length)
+    return traj
+
+
+@functools.lru_cache(maxsize=None)
+def period(phi: float, alpha: float = 1.1) -> float:
+    """Measured period of the limit cycle in steps (mean up-crossing interval)."""
+    validate(phi, alpha)
+    p = np.asarray(trajectory(jnp.float32(phi), jnp.float32(alpha), 6000))[1000:, 0]
+    up = np.nonzero((p[:-1] < 0) & (p[1:] >= 0))[0]
+    if len(up) < 2:
+        raise ValueError(f"phi={phi}, alpha={alpha}: the oscillator does not oscillate")
+    crossings = up + (-p[up]) / (p[up + 1] - p[up])
+    return float(np.diff(crossings).mean())
+
+
+def period_steps(phi: float, alpha: float = 1.1) -> int:
+    """The period rounded to whole steps (34, 25 and 20 for the paper's sets)."""
+    return int(round(period(phi, alpha)))
+
+
+def half_period_delay(phi: float, alpha: float = 1.1) -> int:
+    """``int(period / 2)``: the delay of the front-leg kernels (17 steps for nominal)."""
+    return period_steps(phi, alpha) // 2
+
+
+class SetTable(NamedTuple):
+    """Arrays over parameter sets, indexed by a (traced) set index."""
+
+    phi: jax.Array  # [n_sets]
+    alpha: jax.Array  # [n_sets]
+    delay: jax.Array  # [n_sets] int32
+
+
+def set_table(names: tuple[str, ...] = SET_NAMES) -> SetTable:
+    """The table of ``(phi, alpha, delay)`` for the named parameter sets."""
+    unknown = [n for n in names if n not in PARAMETER_SETS]
+    if unknown or not names:
+        raise ValueError(
+            f"unknown CPG set(s) {unknown or names!r}; allowed: {', '.join(SET_NAMES)}"
+        )
+    phis = [PARAMETER_SETS[n][0] for n in names]
+    alphas = [PARAMETER_SETS[n][1] for n in names]
+    delays = [half_period_delay(p, a) for p, a in zip(phis, alphas, strict=True)]
+    return SetTable(
+        jnp.asarray(phis, jnp.float32),
+        jnp.asarray(alphas, jnp.float32),
+        jnp.asarray(delays, jnp.int32),
+    )
+
+
+def signal(
+    key: jax.Array,
+    phi: jax.Array,
+    alpha: jax.Array,
+    delay: jax.Array,
+    length: int,
+    noise_sigma: float | jax.Array = 0.0,
+) -> Signal:
+    """The signal of one episode: random warm-up, then ``length`` steps (plus noise).
+
+    ``delay`` may be traced; it must be below ``WARMUP_MIN``.
+    """
+    k_warm, k_noise = jax.random.split(key)
+    n_warm = jax.random.randint(k_warm, (), WARMUP_MIN, WARMUP_MAX + 1)
+    traj = trajectory(phi, alpha, WARMUP_MAX + length)
+    noise = jnp.asarray(noise_sigma, traj.dtype) * jax.random.normal(k_noise, traj.shape, traj.dtype)
+    noisy = traj + noise
+    # traj[i] is a(i + 1): the episode's first sample is a(n_warm + 1).
+    current = jax.lax.dynamic_slice_in_dim(noisy, n_warm, length)
+    delayed = jax.lax.dynamic_slice_in_dim(noisy, n_warm - delay, length)
+    return Signal(current, delayed)
+
+
+def set_signal(
+    key: jax.Array,
+    table: SetTable,
+    set_index: jax.Array,
+    length: int,
+    noise_sigma: float | jax.Array = 0.0,
+) -> Signal:
+    """``signal`` for the parameter set ``table[set_index]``."""
+    return signal(
+        key, table.phi[set_index], table.alpha[set_index], table.delay[set_index], length, noise_sigma
+    )
+
+
+def batch_signal(
+    keys: jax.Array,
+    table: SetTable,
+    set_index: jax.Array,
+    length: int,
+    noise_sigma: float | jax.Array = 0.0,
+) -> Signal:
+    """``set_signal`` for a batch of keys ``[B]`` and set indices ``[B]``: ``[B, T, 2]`` each."""
+    return jax.vmap(set_signal, in_axes=(0, None, 0, None, None))(
+        keys, table, set_index, length, noise_sigma
+    )

@@ -1,0 +1,143 @@
+"""Physics backends: open-loop episode returns of a MuJoCo locomotion model.
+
+A :class:`Morphology` names a MuJoCo model and the Gymnasium-style forward-locomotion
+reward around it (``forward_weight * dx/dt - ctrl_cost_weight * |a|^2`` per step, no
+early termination).  For an open-loop controller the return only needs the final x
+position and the actions, so no backend keeps per-step data.
+
+Two backends compute :func:`episode_return` and both are callable from inside
+``jax.jit``, ``jax.vmap`` and ``lax.scan``:
+
+- ``"mujoco"``: MuJoCo's C engine, ``mujoco.rollout`` on every core, behind
+  ``jax.pure_callback`` (one call simulates the whole batch, also under vmap);
+- ``"mjx"``: pure JAX on mujoco-mjx, for GPUs and TPUs;
+- ``"auto"``: ``mujoco`` when JAX's default backend is the CPU, ``mjx`` otherwise.
+
+Another morphology is another :class:`Morphology`; nothing above this layer changes.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import functools
+import logging
+import os
+import tempfile
+
+import jax
+import jax.numpy as jnp
+import mujoco
+
+from cpgjax._checks import check_finite, check_shape
+
+log = logging.getLogger(__name__)
+
+BACKENDS = ("auto", "mujoco", "mjx")
+
+
+@dataclasses.dataclass(frozen=True)
+class Morphology:
+    """A MuJoCo model and its forward-locomotion reward and reset distribution."""
+
+    name: str
+    xml_path: str
+    frame_skip: int
+    ctrl_cost_weight: float
+    forward_reward_weight: float = 1.0
+    reset_noise_scale: float = 0.1
+    x_index: int = 0  # qpos entry whose displacement is rewarded
+
+    def model(self) -> mujoco.MjModel:
+        """The compiled model (cached; compile warnings go to the log, not the terminal)."""
+        return _load_model(self.xml_path)
+
+    @property
+    def dt(self) -> float:
+        """Seconds of simulated time per environment step."""
+        return self.model().opt.timestep * self.frame_skip
+
+    @property
+    def sizes(self) -> tuple[int, int, int]:
+        """``(nq, nv, nu)`` of the model."""
+        m = self.model()
+        return m.nq, m.nv, m.nu
+
+
+@functools.lru_cache(maxsize=None)
+def _load_model(xml_path: str) -> mujoco.MjModel:
+    with _captured_stderr() as captured:
+        model = mujoco.MjModel.from_xml_path(xml_path)
+    for line in captured():
+        log.info("mujoco: %s", line)
+    return model
+
+
+@contextlib.contextmanager
+def _captured_stderr():
+    """Capture what C code writes to file descriptor 2 (MuJoCo's compiler warnings)."""
+    lines: list[str] = []
+    with tempfile.TemporaryFile(mode="w+b") as tmp:
+        try:
+            fd = os.dup(2)
+        except OSError:  # no stderr to capture
+            yield lambda: lines
+            return
+        os.dup2(tmp.fileno(), 2)
+        try:
+            yield lambda: lines
+        finally:
+            os.dup2(fd, 2)
+            os.close(fd)
+            tmp.seek(0)
+            lines.extend(x for x in tmp.read().decode(errors="replace").splitlines() if x.strip())
+
+
+def resolve_backend(backend: str) -> str:
+    """``"mujoco"`` or ``"mjx"`` for a backend name (``auto`` picks by JAX's device)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
+    if backend == "auto":
+        return "mujoco" if jax.default_backend() == "cpu" else "mjx"
+    return backend
+
+
+def reset_state(key: jax.Array, morph: Morphology) -> tuple[jax.Array, jax.Array]:
+    """Gymnasium's reset: ``qpos0 + U(-s, s)``, ``qvel0 + s N(0, 1)`` with s the noise scale."""
+    m = morph.model()
+    kp, kv = jax.random.split(key)
+    s = morph.reset_noise_scale
+    qpos = jnp.asarray(m.qpos0) + jax.random.uniform(kp, (m.nq,), minval=-s, maxval=s)
+    qvel = s * jax.random.normal(kv, (m.nv,))
+    return qpos.astype(jnp.result_type(float)), qvel.astype(jnp.result_type(float))
+
+
+def episode_return(
+    actions: jax.Array,
+    qpos0: jax.Array,
+    qvel0: jax.Array,
+    *,
+    morph: Morphology,
+    backend: str = "auto",
+) -> jax.Array:
+    """Sum over T steps of the reward from ``(qpos0, qvel0)``: ``[B, T, nu] -> [B]``.
+
+    A diverged simulation comes back as NaN, never as a finite number.
+    """
+    nq, nv, nu = morph.sizes
+    check_shape("actions", actions, (None, None, nu))
+    b = actions.shape[0]
+    check_shape("qpos0", qpos0, (b, nq))
+    check_shape("qvel0", qvel0, (b, nv))
+    check_finite("actions", actions)
+    check_finite("qpos0", qpos0)
+    check_finite("qvel0", qvel0)
+    name = resolve_backend(backend)
+    if name == "mujoco":
+        from cpgjax.physics import mujoco_c as impl
+    else:
+        from cpgjax.physics import mjx as impl
+    x_final = impl.final_x(actions, qpos0, qvel0, morph)
+    ctrl = jnp.sum(actions.astype(x_final.dtype) ** 2, axis=(-2, -1))
+    x0 = qpos0[..., morph.x_index].astype(x_final.dtype)
+    return morph.forward_reward_weight * (x_final - x0) / morph.dt - morph.ctrl_cost_weight * ctrl
