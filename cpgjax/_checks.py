@@ -61,7 +61,7 @@ def check_finite(name: str, x) -> None:
     v = np.asarray(x)
     if not np.all(np.isfinite(v)):
         idx = tuple(int(i) for i in np.argwhere(~np.isfinite(v))[0])
-        raise ValueError(f"{name} has a non-finite entry {v[idx]!r} at index {idx}; allowed: finite numbers")
+        raise ValueError(f"{name} has a non-finite entry {float(v[idx])!r} at index {idx}; allowed: finite numbers")
 
 
 def _fmt(x: float) -> str:

@@ -86,7 +86,8 @@ def trajectory(phi: jax.Array, alpha: jax.Array, length: int, a0=A0) -> jax.Arra
 def period(phi: float, alpha: float = 1.1) -> float:
     """Measured period of the limit cycle in steps (mean up-crossing interval)."""
     validate(phi, alpha)
-    p = np.asarray(trajectory(jnp.float32(phi), jnp.float32(alpha), 6000))[1000:, 0]
+    with jax.ensure_compile_time_eval():  # cached constant, also when first asked under jit
+        p = np.asarray(trajectory(jnp.float32(phi), jnp.float32(alpha), 6000))[1000:, 0]
     up = np.nonzero((p[:-1] < 0) & (p[1:] >= 0))[0]
     if len(up) < 2:
         raise ValueError(f"phi={phi}, alpha={alpha}: the oscillator does not oscillate")
@@ -109,7 +110,11 @@ class SetTable(NamedTuple):
 
     phi: jax.Array  # [n_sets]
     alpha: jax.Array  # [n_sets]
-    delay: jax.Array  # [n_sets] int32
+    delay: np.ndarray  # [n_sets] int32, concrete (its maximum sizes the noise window)
+
+    @property
+    def max_delay(self) -> int:
+        return int(np.max(self.delay))
 
 
 def set_table(names: tuple[str, ...] = SET_NAMES) -> SetTable:
@@ -125,8 +130,30 @@ def set_table(names: tuple[str, ...] = SET_NAMES) -> SetTable:
     return SetTable(
         jnp.asarray(phis, jnp.float32),
         jnp.asarray(alphas, jnp.float32),
-        jnp.asarray(delays, jnp.int32),
+        np.asarray(delays, np.int32),
     )
+
+
+def _episode(
+    key: jax.Array,
+    traj: jax.Array,
+    delay: jax.Array,
+    length: int,
+    noise_sigma: float | jax.Array,
+    max_delay: int,
+) -> Signal:
+    """Cut one episode out of a trajectory ``traj[i] = a(i + 1)`` from ``a(0) = A0``."""
+    if max_delay >= WARMUP_MIN:
+        raise ValueError(f"delay {max_delay} is out of range; allowed: < {WARMUP_MIN}")
+    k_warm, k_noise = jax.random.split(key)
+    n_warm = jax.random.randint(k_warm, (), WARMUP_MIN, WARMUP_MAX + 1)
+    # window[j] = a(n_warm - max_delay + j + 1); the episode's first sample is a(n_warm + 1)
+    window = jax.lax.dynamic_slice_in_dim(traj, n_warm - max_delay, length + max_delay)
+    noise = jax.random.normal(k_noise, window.shape, window.dtype)
+    window = window + jnp.asarray(noise_sigma, window.dtype) * noise  # never fed back
+    current = window[max_delay:]
+    delayed = jax.lax.dynamic_slice_in_dim(window, max_delay - delay, length)
+    return Signal(current, delayed)
 
 
 def signal(
@@ -136,20 +163,16 @@ def signal(
     delay: jax.Array,
     length: int,
     noise_sigma: float | jax.Array = 0.0,
+    max_delay: int | None = None,
 ) -> Signal:
     """The signal of one episode: random warm-up, then ``length`` steps (plus noise).
 
-    ``delay`` may be traced; it must be below ``WARMUP_MIN``.
+    ``delay`` may be traced; ``max_delay`` (static, default ``delay``) bounds it.
     """
-    k_warm, k_noise = jax.random.split(key)
-    n_warm = jax.random.randint(k_warm, (), WARMUP_MIN, WARMUP_MAX + 1)
+    if max_delay is None:
+        max_delay = int(delay)
     traj = trajectory(phi, alpha, WARMUP_MAX + length)
-    noise = jnp.asarray(noise_sigma, traj.dtype) * jax.random.normal(k_noise, traj.shape, traj.dtype)
-    noisy = traj + noise
-    # traj[i] is a(i + 1): the episode's first sample is a(n_warm + 1).
-    current = jax.lax.dynamic_slice_in_dim(noisy, n_warm, length)
-    delayed = jax.lax.dynamic_slice_in_dim(noisy, n_warm - delay, length)
-    return Signal(current, delayed)
+    return _episode(key, traj, delay, length, noise_sigma, max_delay)
 
 
 def set_signal(
@@ -160,9 +183,8 @@ def set_signal(
     noise_sigma: float | jax.Array = 0.0,
 ) -> Signal:
     """``signal`` for the parameter set ``table[set_index]``."""
-    return signal(
-        key, table.phi[set_index], table.alpha[set_index], table.delay[set_index], length, noise_sigma
-    )
+    batch = batch_signal(key[None], table, jnp.asarray(set_index)[None], length, noise_sigma)
+    return jax.tree_util.tree_map(lambda x: x[0], batch)
 
 
 def batch_signal(
@@ -172,7 +194,13 @@ def batch_signal(
     length: int,
     noise_sigma: float | jax.Array = 0.0,
 ) -> Signal:
-    """``set_signal`` for a batch of keys ``[B]`` and set indices ``[B]``: ``[B, T, 2]`` each."""
-    return jax.vmap(set_signal, in_axes=(0, None, 0, None, None))(
-        keys, table, set_index, length, noise_sigma
-    )
+    """Signals for a batch of keys ``[B]`` and set indices ``[B]``: ``[B, T, 2]`` each.
+
+    The noiseless trajectory of each set is computed once for the whole batch; episodes
+    differ only in their warm-up length (phase) and noise.
+    """
+    trajs = jax.vmap(lambda p, a: trajectory(p, a, WARMUP_MAX + length))(table.phi, table.alpha)
+    delays = jnp.asarray(table.delay)
+    return jax.vmap(
+        lambda k, i: _episode(k, trajs[i], delays[i], length, noise_sigma, table.max_delay)
+    )(keys, set_index)

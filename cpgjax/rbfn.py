@@ -65,7 +65,10 @@ class Params(NamedTuple):
 def _fixed_centres_np(n_kernels: int) -> np.ndarray:
     phi, alpha = cpg.PARAMETER_SETS["nominal"]
     p = cpg.period_steps(phi, alpha)
-    traj = np.asarray(cpg.trajectory(jnp.float32(phi), jnp.float32(alpha), cpg.WARMUP_MIN + p + 1))
+    with jax.ensure_compile_time_eval():  # cached constant, also when first asked under jit
+        traj = np.asarray(
+            cpg.trajectory(jnp.float32(phi), jnp.float32(alpha), cpg.WARMUP_MIN + p + 1)
+        )
     cycle = traj[cpg.WARMUP_MIN - 1 :]  # cycle[i] is a(WARMUP_MIN + i); one period from i = 1
     idx = np.round(np.linspace(1, p, n_kernels)).astype(int)
     return cycle[idx].astype(np.float32)
@@ -81,7 +84,8 @@ def centre_bound() -> float:
     """Largest signal magnitude over the paper's sets: learned centres are clamped to it."""
     bound = 0.0
     for phi, alpha in cpg.PARAMETER_SETS.values():
-        traj = np.asarray(cpg.trajectory(jnp.float32(phi), jnp.float32(alpha), 2000))[500:]
+        with jax.ensure_compile_time_eval():
+            traj = np.asarray(cpg.trajectory(jnp.float32(phi), jnp.float32(alpha), 2000))[500:]
         bound = max(bound, float(np.abs(traj).max()))
     return bound
 

@@ -1,0 +1,51 @@
+"""Black-box optimisers of CPG-RBFN controllers, as pure ``init`` / ``step`` pairs.
+
+Each algorithm is built by a factory that closes over its static config and a fitness
+function ``fitness(theta[N, D], key) -> [N]`` (higher is better) and returns an
+:class:`Algorithm`: ``init(key) -> state`` and ``step(state, key) -> (state, metrics)``.
+``step`` is jittable, makes exactly one batched fitness call, and works under ``vmap``
+(over seeds) and ``lax.scan`` (over generations).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any, NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+Fitness = Callable[[jax.Array, jax.Array], jax.Array]
+
+
+class Metrics(NamedTuple):
+    """What one generation (EA) or epoch (PI^BB) reports."""
+
+    best: jax.Array  # [] best fitness evaluated this generation (NaN only if all were NaN)
+    mean: jax.Array  # [] mean over the finite fitnesses evaluated this generation
+    evaluations: jax.Array  # [] episodes simulated this generation
+
+
+class Algorithm(NamedTuple):
+    """A pure optimiser: ``init(key) -> state``, ``step(state, key) -> (state, Metrics)``."""
+
+    name: str
+    init: Callable[[jax.Array], Any]
+    step: Callable[[Any, jax.Array], tuple[Any, Metrics]]
+    best: Callable[[Any], jax.Array]  # state -> best flat parameters found so far
+    evaluations_per_step: int
+
+
+def rank_key(f: jax.Array) -> jax.Array:
+    """Fitness with NaN mapped to -inf, so NaN ranks worst."""
+    return jnp.where(jnp.isnan(f), -jnp.inf, f)
+
+
+def summarise(f: jax.Array) -> Metrics:
+    """Best and mean of a generation's fitnesses, ignoring NaN."""
+    finite = jnp.isfinite(f)
+    best = jnp.max(rank_key(f))
+    best = jnp.where(jnp.isneginf(best), jnp.nan, best)
+    mean = jnp.sum(jnp.where(finite, f, 0.0)) / jnp.maximum(jnp.sum(finite), 1)
+    mean = jnp.where(jnp.any(finite), mean, jnp.nan)
+    return Metrics(best, mean, jnp.asarray(f.shape[0], jnp.int32))

@@ -112,17 +112,18 @@ def reset_state(key: jax.Array, morph: Morphology) -> tuple[jax.Array, jax.Array
     return qpos.astype(jnp.result_type(float)), qvel.astype(jnp.result_type(float))
 
 
-def episode_return(
+def episode_outcome(
     actions: jax.Array,
     qpos0: jax.Array,
     qvel0: jax.Array,
     *,
     morph: Morphology,
     backend: str = "auto",
-) -> jax.Array:
-    """Sum over T steps of the reward from ``(qpos0, qvel0)``: ``[B, T, nu] -> [B]``.
+) -> tuple[jax.Array, jax.Array]:
+    """``(return [B], forward displacement [B])`` of open-loop episodes ``[B, T, nu]``.
 
-    A diverged simulation comes back as NaN, never as a finite number.
+    The return is the sum over T steps of the reward from ``(qpos0, qvel0)``.  A diverged
+    simulation comes back as NaN, never as a finite number.
     """
     nq, nv, nu = morph.sizes
     check_shape("actions", actions, (None, None, nu))
@@ -139,5 +140,21 @@ def episode_return(
         from cpgjax.physics import mjx as impl
     x_final = impl.final_x(actions, qpos0, qvel0, morph)
     ctrl = jnp.sum(actions.astype(x_final.dtype) ** 2, axis=(-2, -1))
-    x0 = qpos0[..., morph.x_index].astype(x_final.dtype)
-    return morph.forward_reward_weight * (x_final - x0) / morph.dt - morph.ctrl_cost_weight * ctrl
+    disp = x_final - qpos0[..., morph.x_index].astype(x_final.dtype)
+    ret = morph.forward_reward_weight * disp / morph.dt - morph.ctrl_cost_weight * ctrl
+    return ret, disp
+
+
+def episode_return(
+    actions: jax.Array,
+    qpos0: jax.Array,
+    qvel0: jax.Array,
+    *,
+    morph: Morphology,
+    backend: str = "auto",
+) -> jax.Array:
+    """Sum over T steps of the reward from ``(qpos0, qvel0)``: ``[B, T, nu] -> [B]``.
+
+    A diverged simulation comes back as NaN, never as a finite number.
+    """
+    return episode_outcome(actions, qpos0, qvel0, morph=morph, backend=backend)[0]

@@ -52,7 +52,8 @@ def _put_model(morph: Morphology, x64: bool, iterations, ls_iterations):
             m.opt.iterations = iterations
         if ls_iterations is not None:
             m.opt.ls_iterations = ls_iterations
-    return mjx.put_model(m, impl="jax")
+    with jax.ensure_compile_time_eval():  # cached: must hold arrays, never tracers
+        return mjx.put_model(m, impl="jax")
 
 
 def model(morph: Morphology):

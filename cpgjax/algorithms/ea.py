@@ -1,0 +1,124 @@
+"""The paper's neuro-evolution (Algorithm 1, Sec. III.D; Table I).
+
+A population of ``pop_size`` (10) individuals.  Each generation every individual is
+evaluated again (fitness is noisy), ``n_children`` (10) children are made, the 20 are
+merged, sorted by fitness and the best ``pop_size`` kept.  A child copies a parent drawn
+by roulette-wheel selection and adds ``N(0, mutation_sigma^2)`` (sigma 0.01) to
+``int(mutation_fraction * D)`` of its parameters (10%: 16 of 160, 12 of 120) picked at
+random.  No crossover.
+
+Evaluation order: parents and children are evaluated together in one batched physics
+call.  The roulette therefore selects on the fitness each survivor got in the previous
+generation's evaluation (the initial population is evaluated once in ``init``), and the
+sort uses the fresh evaluation of parents and children together.  Each generation costs
+``pop_size + n_children`` episodes, as in the paper.
+
+Roulette rule, defined for any real fitness: weights are ``f - min(f)`` over the finite
+fitnesses (so negative fitness is fine and the worst finite individual has weight 0);
+when every weight is 0 (all equal, or one finite individual) selection is uniform over
+the finite individuals; NaN individuals are never selected (if all are NaN, uniform).
+Sorting ranks NaN last and is stable (parents before children on ties).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from cpgjax.algorithms import Algorithm, Fitness, Metrics, rank_key, summarise
+
+
+@dataclasses.dataclass(frozen=True)
+class EAConfig:
+    """Algorithm 1's settings; the paper's values are the defaults."""
+
+    pop_size: int = 10
+    n_children: int = 10
+    mutation_fraction: float = 0.1
+    mutation_sigma: float = 0.01
+
+    def __post_init__(self):
+        if self.pop_size < 1:
+            raise ValueError(f"pop_size={self.pop_size} is out of range; allowed: >= 1")
+        if self.n_children < 1:
+            raise ValueError(f"n_children={self.n_children} is out of range; allowed: >= 1")
+        if not 0 < self.mutation_fraction <= 1:
+            raise ValueError(
+                f"mutation_fraction={self.mutation_fraction} is out of range; allowed: (0, 1]"
+            )
+        if not self.mutation_sigma >= 0:
+            raise ValueError(
+                f"mutation_sigma={self.mutation_sigma} is out of range; allowed: >= 0"
+            )
+
+    def n_mutated(self, dim: int) -> int:
+        """How many parameters a child mutates: ``int(fraction * dim)``, at least 1."""
+        return max(1, int(self.mutation_fraction * dim))
+
+
+class EAState(NamedTuple):
+    population: jax.Array  # [pop_size, D], sorted best first
+    fitness: jax.Array  # [pop_size] each individual's latest evaluation
+
+
+def roulette_probabilities(f: jax.Array) -> jax.Array:
+    """Selection probabilities for fitness ``f[P]`` (rule in the module docstring)."""
+    finite = jnp.isfinite(f)
+    fmin = jnp.min(jnp.where(finite, f, jnp.inf))
+    w = jnp.where(finite, f - fmin, 0.0)
+    total = jnp.sum(w)
+    uniform = jnp.where(jnp.any(finite), finite, True).astype(f.dtype)
+    w = jnp.where(total > 0, w, uniform)
+    return w / jnp.sum(w)
+
+
+def roulette_select(key: jax.Array, f: jax.Array, n: int) -> jax.Array:
+    """Indices ``[n]`` of parents drawn with replacement by roulette wheel."""
+    return jax.random.choice(key, f.shape[0], (n,), replace=True, p=roulette_probabilities(f))
+
+
+def mutate(key: jax.Array, parents: jax.Array, n_mutated: int, sigma: float) -> jax.Array:
+    """Add ``N(0, sigma^2)`` to ``n_mutated`` distinct random entries of each row."""
+    k_pick, k_noise = jax.random.split(key)
+    n, d = parents.shape
+    ranks = jnp.argsort(jax.random.uniform(k_pick, (n, d)), axis=1).argsort(axis=1)
+    mask = ranks < n_mutated
+    return parents + jnp.where(mask, sigma * jax.random.normal(k_noise, (n, d)), 0.0)
+
+
+def truncate(population: jax.Array, f: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
+    """The ``n`` fittest rows, best first (NaN last, stable on ties)."""
+    order = jnp.argsort(-rank_key(f), stable=True)[:n]
+    return population[order], f[order]
+
+
+def make(config: EAConfig, fitness: Fitness, init_theta, project=lambda x: x) -> Algorithm:
+    """Algorithm 1 over flat parameters.
+
+    ``init_theta(key) -> [D]`` draws one random individual; ``project(theta[N, D])``
+    maps parameters back into their allowed range after mutation.
+    """
+
+    def init(key: jax.Array) -> EAState:
+        k_pop, k_eval = jax.random.split(key)
+        pop = jax.vmap(init_theta)(jax.random.split(k_pop, config.pop_size))
+        return EAState(pop, fitness(pop, k_eval))
+
+    def step(state: EAState, key: jax.Array) -> tuple[EAState, Metrics]:
+        k_sel, k_mut, k_eval = jax.random.split(key, 3)
+        d = state.population.shape[1]
+        idx = roulette_select(k_sel, state.fitness, config.n_children)
+        children = mutate(k_mut, state.population[idx], config.n_mutated(d), config.mutation_sigma)
+        children = project(children)
+        merged = jnp.concatenate([state.population, children])
+        f = fitness(merged, k_eval)
+        pop, fit = truncate(merged, f, config.pop_size)
+        return EAState(pop, fit), summarise(f)
+
+    def best(state: EAState) -> jax.Array:
+        return state.population[0]
+
+    return Algorithm("ea", init, step, best, config.pop_size + config.n_children)

@@ -1,0 +1,77 @@
+"""PI^BB, the paper's baseline (Sec. IV.A; Table I).
+
+Each epoch draws ``n_rollouts`` (K = 10) perturbations ``eps_k ~ N(0, sigma^2 I)``,
+evaluates ``theta + eps_k``, and moves ``theta`` by the probability-weighted average
+``sum_k p_k eps_k`` with ``s_k = exp(h (f_k - f_min) / (f_max - f_min))`` (h = 10) and
+``p_k = s_k / sum s``.  When ``f_max = f_min`` all weights are equal; NaN rollouts get
+weight 0 (and if all are NaN, theta does not move).  Then ``sigma <- decay * sigma``
+(sigma0 0.05, decay 0.995).  The paper's baseline uses fixed centres and random init;
+a warm start is an optional initial ``theta``.  The policy PI^BB returns is ``theta``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+
+from cpgjax.algorithms import Algorithm, Fitness, Metrics, summarise
+
+
+@dataclasses.dataclass(frozen=True)
+class PIBBConfig:
+    """PI^BB settings; the paper's values are the defaults."""
+
+    n_rollouts: int = 10
+    sigma0: float = 0.05
+    decay: float = 0.995
+    h: float = 10.0
+
+    def __post_init__(self):
+        if self.n_rollouts < 1:
+            raise ValueError(f"n_rollouts={self.n_rollouts} is out of range; allowed: >= 1")
+        if not self.sigma0 >= 0:
+            raise ValueError(f"sigma0={self.sigma0} is out of range; allowed: >= 0")
+        if not 0 < self.decay <= 1:
+            raise ValueError(f"decay={self.decay} is out of range; allowed: (0, 1]")
+        if not self.h >= 0:
+            raise ValueError(f"h={self.h} is out of range; allowed: >= 0")
+
+
+class PIBBState(NamedTuple):
+    theta: jax.Array  # [D] current mean parameters
+    sigma: jax.Array  # [] exploration std
+
+
+def weights(f: jax.Array, h: float) -> jax.Array:
+    """PI^BB probabilities ``p_k`` for rollout fitness ``f[K]``."""
+    finite = jnp.isfinite(f)
+    fmin = jnp.min(jnp.where(finite, f, jnp.inf))
+    fmax = jnp.max(jnp.where(finite, f, -jnp.inf))
+    span = fmax - fmin
+    z = jnp.where(span > 0, (f - fmin) / jnp.where(span > 0, span, 1.0), 0.0)
+    s = jnp.where(finite, jnp.exp(h * z), 0.0)
+    total = jnp.sum(s)
+    return jnp.where(total > 0, s / jnp.where(total > 0, total, 1.0), 0.0)
+
+
+def make(config: PIBBConfig, fitness: Fitness, init_theta, theta0: jax.Array | None = None) -> Algorithm:
+    """PI^BB over flat parameters; ``theta0`` is an optional warm start."""
+
+    def init(key: jax.Array) -> PIBBState:
+        theta = init_theta(key) if theta0 is None else jnp.asarray(theta0)
+        return PIBBState(theta, jnp.asarray(config.sigma0, theta.dtype))
+
+    def step(state: PIBBState, key: jax.Array) -> tuple[PIBBState, Metrics]:
+        k_eps, k_eval = jax.random.split(key)
+        eps = state.sigma * jax.random.normal(k_eps, (config.n_rollouts, state.theta.shape[0]))
+        f = fitness(state.theta + eps, k_eval)
+        new = PIBBState(state.theta + weights(f, config.h) @ eps, state.sigma * config.decay)
+        return new, summarise(f)
+
+    def best(state: PIBBState) -> jax.Array:
+        return state.theta  # the learned policy is the mean, not a lucky rollout
+
+    return Algorithm("pibb", init, step, best, config.n_rollouts)

@@ -1,0 +1,110 @@
+"""Fitness of CPG-RBFN controllers: signal, network and physics for a whole batch.
+
+This is where the controller meets the environment (paper Sec. III.E, IV.C).  Every
+evaluation draws, from its own key, its CPG parameter set (one of ``cpg_sets``, uniformly:
+the alternating experiments), its warm-up phase, its signal noise and its Gymnasium
+reset state.  A batch of N flat parameter vectors becomes N episodes simulated in one
+batched physics call.  Fitness is the episode return: higher is better.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import NamedTuple
+
+import jax
+import jax.numpy as jnp
+from jax.flatten_util import ravel_pytree
+
+from cpgjax import cpg, physics, rbfn
+from cpgjax.halfcheetah import HALF_CHEETAH
+
+
+@dataclasses.dataclass(frozen=True)
+class EvalConfig:
+    """What one evaluation is: episode length, CPG sets, signal noise, network, physics."""
+
+    steps: int = 1000
+    cpg_sets: tuple[str, ...] = ("nominal",)
+    noise_sigma: float = 0.0
+    network: rbfn.RBFNConfig = rbfn.RBFNConfig()
+    backend: str = "auto"
+    morph: physics.Morphology = HALF_CHEETAH
+
+    def __post_init__(self):
+        if self.steps < 1:
+            raise ValueError(f"steps={self.steps} is out of range; allowed: >= 1")
+        if not self.noise_sigma >= 0:
+            raise ValueError(f"noise sigma={self.noise_sigma} is out of range; allowed: >= 0")
+        cpg.set_table(self.cpg_sets)  # validates the names
+        physics.resolve_backend(self.backend)
+
+
+class Outcome(NamedTuple):
+    """Per-episode results of a batch."""
+
+    ret: jax.Array  # [N] episode return (the fitness)
+    velocity: jax.Array  # [N] mean forward velocity, m/s
+    set_index: jax.Array  # [N] CPG set each episode ran on (index into cpg_sets)
+
+
+def param_template(config: EvalConfig) -> rbfn.Params:
+    """A parameter pytree of the right structure (zeros)."""
+    return jax.tree_util.tree_map(jnp.zeros_like, rbfn.init(jax.random.key(0), config.network))
+
+
+def dim(config: EvalConfig) -> int:
+    """Length of the flat parameter vector (160 learned centres, 120 fixed)."""
+    return rbfn.num_params(config.network)
+
+
+def unravel(config: EvalConfig, theta: jax.Array) -> rbfn.Params:
+    """Flat vector ``[D]`` to the network's parameter pytree."""
+    _, un = ravel_pytree(param_template(config))
+    return un(theta)
+
+
+def ravel(params: rbfn.Params) -> jax.Array:
+    """The network's parameter pytree to a flat vector ``[D]``."""
+    return ravel_pytree(params)[0]
+
+
+def init_theta(key: jax.Array, config: EvalConfig) -> jax.Array:
+    """Random flat parameters (the network's random init)."""
+    return ravel(rbfn.init(key, config.network))
+
+
+def project(config: EvalConfig, theta: jax.Array) -> jax.Array:
+    """Clamp learned centres into the signal's range (flat vectors ``[..., D]``)."""
+    flat = theta.reshape(-1, theta.shape[-1])
+    out = jax.vmap(lambda t: ravel(rbfn.clip_centres(unravel(config, t))))(flat)
+    return out.reshape(theta.shape)
+
+
+def rollout(
+    config: EvalConfig, theta: jax.Array, key: jax.Array, set_index: jax.Array | None = None
+) -> Outcome:
+    """Simulate ``theta[N, D]``: one episode each, with fresh randomness from ``key``.
+
+    ``set_index[N]`` forces the CPG set of each episode; by default it is drawn.
+    """
+    n = theta.shape[0]
+    k_set, k_sig, k_reset = jax.random.split(key, 3)
+    table = cpg.set_table(config.cpg_sets)
+    if set_index is None:
+        set_index = jax.random.randint(k_set, (n,), 0, len(config.cpg_sets))
+    sig = cpg.batch_signal(
+        jax.random.split(k_sig, n), table, set_index, config.steps, config.noise_sigma
+    )
+    params = jax.vmap(lambda t: unravel(config, t))(theta)
+    acts = jax.vmap(lambda p, s: rbfn.actions(p, s, config.network))(params, sig)
+    qpos0, qvel0 = jax.vmap(lambda k: physics.reset_state(k, config.morph))(
+        jax.random.split(k_reset, n)
+    )
+    ret, disp = physics.episode_outcome(acts, qpos0, qvel0, morph=config.morph, backend=config.backend)
+    return Outcome(ret, disp / (config.steps * config.morph.dt), set_index)
+
+
+def fitness(config: EvalConfig, theta: jax.Array, key: jax.Array) -> jax.Array:
+    """Episode returns ``[N]`` of ``theta[N, D]`` (higher is better)."""
+    return rollout(config, theta, key).ret

@@ -1,0 +1,81 @@
+"""The paper's four experiments (Sec. IV.C; Tables I and II) as named, typed configs.
+
+============== ================================= ===== =====================
+name           CPG input                          noise EA centres
+============== ================================= ===== =====================
+nominal_fixed  nominal set                        0     fixed (like PI^BB)
+nominal        nominal set                        0     learned
+alternating    one of nominal/medium/high per     0     learned
+               evaluation, drawn at random
+alternating_   as alternating                     0.05  learned
+noisy
+============== ================================= ===== =====================
+
+PI^BB always uses fixed centres.  500 generations (epochs) of 1000-step episodes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from cpgjax import cpg
+from cpgjax.evaluate import EvalConfig
+from cpgjax.rbfn import RBFNConfig
+
+ALGORITHMS = ("ea", "pibb")
+
+
+@dataclasses.dataclass(frozen=True)
+class Experiment:
+    """One of the paper's tests."""
+
+    name: str
+    description: str
+    cpg_sets: tuple[str, ...]
+    noise_sigma: float
+    ea_learn_centres: bool
+    generations: int = 500
+    steps: int = 1000
+
+    def eval_config(self, algorithm: str, *, steps: int | None = None, backend: str = "auto",
+                    network: RBFNConfig | None = None) -> EvalConfig:
+        """The evaluation an algorithm trains on in this experiment."""
+        check_algorithm(algorithm)
+        learn = self.ea_learn_centres and algorithm == "ea"
+        net = dataclasses.replace(network or RBFNConfig(), learn_centres=learn)
+        return EvalConfig(
+            steps=self.steps if steps is None else steps,
+            cpg_sets=self.cpg_sets,
+            noise_sigma=self.noise_sigma,
+            network=net,
+            backend=backend,
+        )
+
+
+EXPERIMENTS: dict[str, Experiment] = {
+    e.name: e
+    for e in (
+        Experiment("nominal_fixed", "nominal CPG, fixed centres for both methods (Fig. 5a)",
+                   ("nominal",), 0.0, ea_learn_centres=False),
+        Experiment("nominal", "nominal CPG, EA learns centres (Fig. 5b)",
+                   ("nominal",), 0.0, ea_learn_centres=True),
+        Experiment("alternating", "random CPG set per evaluation (Fig. 6)",
+                   cpg.SET_NAMES, 0.0, ea_learn_centres=True),
+        Experiment("alternating_noisy", "random CPG set per evaluation, signal noise 0.05 (Fig. 7)",
+                   cpg.SET_NAMES, 0.05, ea_learn_centres=True),
+    )
+}
+
+
+def get(name: str) -> Experiment:
+    """The named experiment, or a ValueError listing the valid names."""
+    if name not in EXPERIMENTS:
+        raise ValueError(f"unknown experiment {name!r}; allowed: {', '.join(EXPERIMENTS)}")
+    return EXPERIMENTS[name]
+
+
+def check_algorithm(name: str) -> str:
+    """``name`` if it is a known algorithm, else a ValueError listing them."""
+    if name not in ALGORITHMS:
+        raise ValueError(f"unknown algorithm {name!r}; allowed: {', '.join(ALGORITHMS)}")
+    return name
