@@ -108,3 +108,40 @@ def rollout(
 def fitness(config: EvalConfig, theta: jax.Array, key: jax.Array) -> jax.Array:
     """Episode returns ``[N]`` of ``theta[N, D]`` (higher is better)."""
     return rollout(config, theta, key).ret
+
+
+def assess(
+    config: EvalConfig,
+    thetas: jax.Array,
+    key: jax.Array,
+    *,
+    episodes: int = 5,
+    noise_levels: tuple[float, ...] = (0.0, 0.05),
+    sets: tuple[str, ...] = cpg.SET_NAMES,
+) -> list[dict]:
+    """Evaluate trained policies ``thetas[S, D]`` on every CPG set and noise level.
+
+    Each (policy, set) pair runs ``episodes`` episodes with fresh warm-up, noise and
+    reset; one batched physics call per noise level.  Returns one row per (set, noise):
+    mean return and mean forward velocity over seeds and episodes, and per-seed means.
+    """
+    s, d = thetas.shape
+    rows = []
+    for j, sigma in enumerate(noise_levels):
+        ec = dataclasses.replace(config, cpg_sets=sets, noise_sigma=float(sigma))
+        n_sets = len(sets)
+        theta = jnp.broadcast_to(thetas[:, None, None], (s, n_sets, episodes, d)).reshape(-1, d)
+        idx = jnp.broadcast_to(jnp.arange(n_sets)[None, :, None], (s, n_sets, episodes)).reshape(-1)
+        out = jax.jit(lambda t, k, i, ec=ec: rollout(ec, t, k, i))(theta, jax.random.fold_in(key, j), idx)
+        ret = jnp.reshape(out.ret, (s, n_sets, episodes))
+        vel = jnp.reshape(out.velocity, (s, n_sets, episodes))
+        for i, name in enumerate(sets):
+            rows.append({
+                "cpg_set": name,
+                "noise_sigma": float(sigma),
+                "mean_return": float(jnp.nanmean(ret[:, i])),
+                "mean_velocity": float(jnp.nanmean(vel[:, i])),
+                "per_seed_return": [float(x) for x in jnp.nanmean(ret[:, i], axis=-1)],
+                "per_seed_velocity": [float(x) for x in jnp.nanmean(vel[:, i], axis=-1)],
+            })
+    return rows

@@ -118,7 +118,7 @@ def make_train(config: TrainConfig) -> Trainer:
     def train(seeds):
         return run_chunk(init(seeds), config.n_generations)
 
-    best = jax.jit(jax.vmap(alg.best))
+    best = jax.jit(jax.vmap(lambda s: alg.best(s.alg)))
     return Trainer(config, alg, init, run_chunk, train, best)
 
 

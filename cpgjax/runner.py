@@ -1,0 +1,224 @@
+"""The chunked, resumable training loop: where purity ends.
+
+The jitted trainer runs ``chunk`` generations for every seed per call; between calls
+this loop does what cannot be pure: the progress bar, Ctrl-C handling, and orbax
+checkpoints (every ``checkpoint_every`` chunks, at the end, and on Ctrl-C).  A
+checkpoint holds the trainer state, the metrics so far and a fingerprint of the config;
+because randomness depends only on ``(seed, generation)``, resuming from any checkpoint
+ends with exactly the results of an uninterrupted run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+import jax
+import numpy as np
+
+from cpgjax import trainer as trainer_lib
+
+log = logging.getLogger(__name__)
+
+
+class RunError(Exception):
+    """A run cannot start or continue (bad checkpoint, config mismatch, ...)."""
+
+
+class Interrupted(Exception):
+    """Ctrl-C: a checkpoint was written; ``--resume`` continues."""
+
+
+@dataclasses.dataclass
+class RunResult:
+    """A finished (or resumed-and-finished) run of one algorithm over several seeds."""
+
+    config: trainer_lib.TrainConfig
+    seeds: list[int]
+    best: np.ndarray  # [S, G] best fitness per generation
+    mean: np.ndarray  # [S, G] mean fitness per generation
+    wall: np.ndarray  # [G] wall seconds since the start, at the end of each generation
+    env_steps: np.ndarray  # [G] cumulative episodes * steps per seed
+    best_params: np.ndarray  # [S, D] final best parameters
+    state: Any
+
+
+def fingerprint(config: trainer_lib.TrainConfig, seeds) -> dict:
+    """What must match for a checkpoint to be resumed (generations may grow)."""
+    d = dataclasses.asdict(config)
+    d.pop("generations")
+    d["steps"] = config.eval_config.steps
+    d["backend"] = trainer_lib.evaluate.physics.resolve_backend(config.backend)
+    d["seeds"] = [int(s) for s in seeds]
+    return json.loads(json.dumps(d))
+
+
+class _CtrlC:
+    """While active, the first Ctrl-C sets a flag; a second one interrupts at once."""
+
+    def __init__(self):
+        self.hit = False
+
+    def __enter__(self):
+        try:
+            self._old = signal.signal(signal.SIGINT, self._handle)
+        except ValueError:  # not the main thread
+            self._old = None
+        return self
+
+    def _handle(self, signum, frame):
+        if self.hit:
+            raise KeyboardInterrupt
+        self.hit = True
+
+    def __exit__(self, *exc):
+        if self._old is not None:
+            signal.signal(signal.SIGINT, self._old)
+
+
+def _manager(directory: Path):
+    import orbax.checkpoint as ocp
+
+    opts = ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False)
+    return ocp.CheckpointManager(directory.absolute(), options=opts)
+
+
+def save_checkpoint(directory: Path, state, history: dict, meta: dict) -> None:
+    """Write one checkpoint (orbax writes it atomically: temp folder, then rename)."""
+    import orbax.checkpoint as ocp
+
+    step = int(meta["generation"])
+    mngr = _manager(directory)
+    if step in mngr.all_steps():
+        return
+    mngr.save(step, args=ocp.args.Composite(
+        state=ocp.args.StandardSave(state),
+        history=ocp.args.StandardSave(history),
+        meta=ocp.args.JsonSave(meta),
+    ))
+    mngr.wait_until_finished()
+    mngr.close()
+
+
+def load_checkpoint(directory: Path, template) -> tuple[Any, dict, dict]:
+    """The latest checkpoint ``(state, history, meta)``; RunError if missing or unreadable."""
+    import orbax.checkpoint as ocp
+
+    if not directory.exists():
+        raise RunError(f"no checkpoint to resume in {directory}")
+    try:
+        mngr = _manager(directory)
+        step = mngr.latest_step()
+        if step is None:
+            raise RunError(f"no checkpoint to resume in {directory}")
+        r = mngr.restore(step, args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(jax.eval_shape(lambda: template)),
+            history=ocp.args.StandardRestore(),
+            meta=ocp.args.JsonRestore(),
+        ))
+        mngr.close()
+    except RunError:
+        raise
+    except Exception as e:  # orbax raises many types for damaged files
+        msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
+        raise RunError(f"checkpoint in {directory} is corrupted or unreadable ({msg})") from None
+    return r["state"], {k: np.asarray(v) for k, v in r["history"].items()}, dict(r["meta"])
+
+
+def run(
+    config: trainer_lib.TrainConfig,
+    seeds,
+    checkpoint_dir: Path,
+    *,
+    resume: bool = False,
+    chunk: int = 10,
+    checkpoint_every: int = 5,
+    progress: bool = True,
+    label: str | None = None,
+    stop_after: int | None = None,
+) -> RunResult:
+    """Train ``config`` for every seed, chunk by chunk, with checkpoints.
+
+    ``stop_after`` (generations) simulates an interruption: it checkpoints and raises
+    :class:`Interrupted` there (tests use it).
+    """
+    seeds = [int(s) for s in seeds]
+    if chunk < 1:
+        raise RunError(f"chunk={chunk} is out of range; allowed: >= 1")
+    tr = trainer_lib.make_train(config)
+    total = config.n_generations
+    steps = config.eval_config.steps
+    fp = fingerprint(config, seeds)
+    evals = tr.algorithm.evaluations_per_step
+    init_evals = config.ea.pop_size if config.algorithm == "ea" else 0
+
+    state = tr.init(np.asarray(seeds))
+    best = np.zeros((len(seeds), 0), np.float32)
+    mean = np.zeros((len(seeds), 0), np.float32)
+    wall = np.zeros((0,), np.float64)
+    if resume:
+        state, hist, meta = load_checkpoint(checkpoint_dir, state)
+        if meta.get("fingerprint") != fp:
+            raise RunError(
+                f"checkpoint in {checkpoint_dir} is from another configuration; "
+                "use a new --out or --force to start over"
+            )
+        best, mean, wall = hist["best"], hist["mean"], hist["wall"]
+        if best.shape[1] > total:
+            raise RunError(
+                f"checkpoint in {checkpoint_dir} is at generation {best.shape[1]}, past the "
+                f"requested {total}; allowed: --generations >= {best.shape[1]}"
+            )
+    done = best.shape[1]
+    offset = float(wall[-1]) if len(wall) else 0.0
+
+    def checkpoint():
+        meta = {"generation": int(best.shape[1]), "fingerprint": fp}
+        hist = {"best": best, "mean": mean, "wall": wall}
+        save_checkpoint(checkpoint_dir, state, hist, meta)
+
+    bar = _bar(total, done, label or f"{config.experiment}/{config.algorithm}", progress)
+    t0 = time.perf_counter()
+    chunks = 0
+    with _CtrlC() as ctrl_c:
+        while done < total:
+            n = min(chunk, total - done)
+            if stop_after is not None:
+                n = min(n, max(stop_after - done, 1))
+            t_start = time.perf_counter()
+            state, m = tr.run_chunk(state, n)
+            m = trainer_lib.metrics_to_numpy(m)
+            t_end = time.perf_counter()
+            best = np.concatenate([best, m["best"]], axis=1)
+            mean = np.concatenate([mean, m["mean"]], axis=1)
+            per = np.linspace(t_start, t_end, n + 1)[1:] - t0 + offset
+            wall = np.concatenate([wall, per])
+            done += n
+            chunks += 1
+            rate = n * evals * steps * len(seeds) / max(t_end - t_start, 1e-9)
+            bar.update(n)
+            bar.set_postfix_str(
+                f"best {np.nanmax(m['best'][:, -1]):.1f} mean {np.nanmean(m['mean'][:, -1]):.1f} "
+                f"{rate:,.0f} steps/s"
+            )
+            if done >= total or chunks % checkpoint_every == 0:
+                checkpoint()
+            if ctrl_c.hit or (stop_after is not None and done >= stop_after and done < total):
+                checkpoint()
+                bar.close()
+                raise Interrupted(f"stopped at generation {done} of {total}; checkpoint saved")
+    bar.close()
+    env_steps = (init_evals + evals * np.arange(1, total + 1)) * steps
+    return RunResult(config, seeds, best, mean, wall, env_steps, np.asarray(tr.best(state)), state)
+
+
+def _bar(total: int, initial: int, desc: str, enabled: bool):
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, initial=initial, desc=desc, unit="gen", disable=not enabled,
+                dynamic_ncols=True, leave=True)
