@@ -12,6 +12,7 @@ called directly from NumPy on the same actions and threads (the ceiling for the
 from __future__ import annotations
 
 import argparse
+import functools
 import platform
 import time
 
@@ -72,16 +73,26 @@ def main(argv=None) -> list[dict]:
     ap.add_argument("--backends", nargs="+", default=["mujoco", "mjx"], choices=["mujoco", "mjx"])
     ap.add_argument("--batch", nargs="+", type=int, default=[10, 100, 1000])
     ap.add_argument("--steps", type=int, default=1000, help="env steps per episode (default 1000)")
-    ap.add_argument("--mjx-max-batch-on-cpu", type=int, default=100,
-                    help="skip larger MJX batches on a CPU, where MJX is slow (default 100)")
-    ap.add_argument("--mjx-steps-on-cpu", type=int, default=100,
-                    help="episode length for MJX on a CPU (default 100)")
+    ap.add_argument(
+        "--mjx-max-batch-on-cpu",
+        type=int,
+        default=100,
+        help="skip larger MJX batches on a CPU, where MJX is slow (default 100)",
+    )
+    ap.add_argument(
+        "--mjx-steps-on-cpu",
+        type=int,
+        default=100,
+        help="episode length for MJX on a CPU (default 100)",
+    )
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
 
     on_cpu = jax.default_backend() == "cpu"
-    print(f"# {platform.node()} | JAX {jax.__version__} on {jax.devices()[0].device_kind} | "
-          f"C threads {mujoco_c.num_threads()} | {time.strftime('%Y-%m-%d')}")
+    print(
+        f"# {platform.node()} | JAX {jax.__version__} on {jax.devices()[0].device_kind} | "
+        f"C threads {mujoco_c.num_threads()} | {time.strftime('%Y-%m-%d')}"
+    )
     print("| backend | batch | steps | compile s | run s | env steps/s | vs raw rollout |")
     print("|---|---|---|---|---|---|---|")
     rows = []
@@ -92,28 +103,58 @@ def main(argv=None) -> list[dict]:
             _, raw_s = time_call(raw_rollout(acts, qp, qv), args.repeats)
             raw_rate = batch * args.steps / raw_s
             f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mujoco"))
-            first, best = time_call(lambda: f(acts, qp, qv), args.repeats)
+            first, best = time_call(functools.partial(f, acts, qp, qv), args.repeats)
             rate = batch * args.steps / best
-            rows.append(dict(backend="raw rollout", batch=batch, steps=args.steps, compile=0.0,
-                             run=raw_s, rate=raw_rate, ratio=1.0))
-            rows.append(dict(backend="mujoco", batch=batch, steps=args.steps, compile=first - best,
-                             run=best, rate=rate, ratio=rate / raw_rate))
+            rows.append(
+                dict(
+                    backend="raw rollout",
+                    batch=batch,
+                    steps=args.steps,
+                    compile=0.0,
+                    run=raw_s,
+                    rate=raw_rate,
+                    ratio=1.0,
+                )
+            )
+            rows.append(
+                dict(
+                    backend="mujoco",
+                    batch=batch,
+                    steps=args.steps,
+                    compile=first - best,
+                    run=best,
+                    rate=rate,
+                    ratio=rate / raw_rate,
+                )
+            )
         if "mjx" in args.backends:
             if on_cpu and batch > args.mjx_max_batch_on_cpu:
                 continue
             steps = args.mjx_steps_on_cpu if on_cpu else args.steps
             acts, qp, qv = inputs(batch, steps)
             f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
-            first, best = time_call(lambda: f(acts, qp, qv), args.repeats)
+            first, best = time_call(functools.partial(f, acts, qp, qv), args.repeats)
             rate = batch * steps / best
-            rows.append(dict(backend="mjx", batch=batch, steps=steps, compile=first - best,
-                             run=best, rate=rate, ratio=rate / raw_rate if raw_rate else float("nan")))
+            rows.append(
+                dict(
+                    backend="mjx",
+                    batch=batch,
+                    steps=steps,
+                    compile=first - best,
+                    run=best,
+                    rate=rate,
+                    ratio=rate / raw_rate if raw_rate else float("nan"),
+                )
+            )
         for r in rows[-3:]:
             if r.get("printed"):
                 continue
             r["printed"] = True
-            print(f"| {r['backend']} | {r['batch']} | {r['steps']} | {r['compile']:.1f} | "
-                  f"{r['run']:.3f} | {r['rate']:,.0f} | {r['ratio']:.2f} |", flush=True)
+            print(
+                f"| {r['backend']} | {r['batch']} | {r['steps']} | {r['compile']:.1f} | "
+                f"{r['run']:.3f} | {r['rate']:,.0f} | {r['ratio']:.2f} |",
+                flush=True,
+            )
     return rows
 
 

@@ -32,7 +32,9 @@ def check_range(
     v = np.asarray(value, dtype=float)
     lo = "(" if low_open else "["
     hi = ")" if high_open else "]"
-    allowed = f"{lo}{'-inf' if low is None else _fmt(low)}, {'inf' if high is None else _fmt(high)}{hi}"
+    allowed = (
+        f"{lo}{'-inf' if low is None else _fmt(low)}, {'inf' if high is None else _fmt(high)}{hi}"
+    )
     bad = ~np.isfinite(v)
     if low is not None:
         bad |= (v <= low) if low_open else (v < low)
@@ -61,7 +63,10 @@ def check_finite(name: str, x) -> None:
     v = np.asarray(x)
     if not np.all(np.isfinite(v)):
         idx = tuple(int(i) for i in np.argwhere(~np.isfinite(v))[0])
-        raise ValueError(f"{name} has a non-finite entry {float(v[idx])!r} at index {idx}; allowed: finite numbers")
+        raise ValueError(
+            f"{name} has a non-finite entry {float(v[idx])!r} at index {idx}; "
+            "allowed: finite numbers"
+        )
 
 
 def _fmt(x: float) -> str:

@@ -82,7 +82,7 @@ def trajectory(phi: jax.Array, alpha: jax.Array, length: int, a0=A0) -> jax.Arra
     return traj
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def period(phi: float, alpha: float = 1.1) -> float:
     """Measured period of the limit cycle in steps (mean up-crossing interval)."""
     validate(phi, alpha)

@@ -101,7 +101,9 @@ def rollout(
     qpos0, qvel0 = jax.vmap(lambda k: physics.reset_state(k, config.morph))(
         jax.random.split(k_reset, n)
     )
-    ret, disp = physics.episode_outcome(acts, qpos0, qvel0, morph=config.morph, backend=config.backend)
+    ret, disp = physics.episode_outcome(
+        acts, qpos0, qvel0, morph=config.morph, backend=config.backend
+    )
     return Outcome(ret, disp / (config.steps * config.morph.dt), set_index)
 
 
@@ -132,16 +134,20 @@ def assess(
         n_sets = len(sets)
         theta = jnp.broadcast_to(thetas[:, None, None], (s, n_sets, episodes, d)).reshape(-1, d)
         idx = jnp.broadcast_to(jnp.arange(n_sets)[None, :, None], (s, n_sets, episodes)).reshape(-1)
-        out = jax.jit(lambda t, k, i, ec=ec: rollout(ec, t, k, i))(theta, jax.random.fold_in(key, j), idx)
+        out = jax.jit(lambda t, k, i, ec=ec: rollout(ec, t, k, i))(
+            theta, jax.random.fold_in(key, j), idx
+        )
         ret = jnp.reshape(out.ret, (s, n_sets, episodes))
         vel = jnp.reshape(out.velocity, (s, n_sets, episodes))
         for i, name in enumerate(sets):
-            rows.append({
-                "cpg_set": name,
-                "noise_sigma": float(sigma),
-                "mean_return": float(jnp.nanmean(ret[:, i])),
-                "mean_velocity": float(jnp.nanmean(vel[:, i])),
-                "per_seed_return": [float(x) for x in jnp.nanmean(ret[:, i], axis=-1)],
-                "per_seed_velocity": [float(x) for x in jnp.nanmean(vel[:, i], axis=-1)],
-            })
+            rows.append(
+                {
+                    "cpg_set": name,
+                    "noise_sigma": float(sigma),
+                    "mean_return": float(jnp.nanmean(ret[:, i])),
+                    "mean_velocity": float(jnp.nanmean(vel[:, i])),
+                    "per_seed_return": [float(x) for x in jnp.nanmean(ret[:, i], axis=-1)],
+                    "per_seed_velocity": [float(x) for x in jnp.nanmean(vel[:, i], axis=-1)],
+                }
+            )
     return rows

@@ -37,8 +37,14 @@ class Experiment:
     generations: int = 500
     steps: int = 1000
 
-    def eval_config(self, algorithm: str, *, steps: int | None = None, backend: str = "auto",
-                    network: RBFNConfig | None = None) -> EvalConfig:
+    def eval_config(
+        self,
+        algorithm: str,
+        *,
+        steps: int | None = None,
+        backend: str = "auto",
+        network: RBFNConfig | None = None,
+    ) -> EvalConfig:
         """The evaluation an algorithm trains on in this experiment."""
         check_algorithm(algorithm)
         learn = self.ea_learn_centres and algorithm == "ea"
@@ -55,14 +61,34 @@ class Experiment:
 EXPERIMENTS: dict[str, Experiment] = {
     e.name: e
     for e in (
-        Experiment("nominal_fixed", "nominal CPG, fixed centres for both methods (Fig. 5a)",
-                   ("nominal",), 0.0, ea_learn_centres=False),
-        Experiment("nominal", "nominal CPG, EA learns centres (Fig. 5b)",
-                   ("nominal",), 0.0, ea_learn_centres=True),
-        Experiment("alternating", "random CPG set per evaluation (Fig. 6)",
-                   cpg.SET_NAMES, 0.0, ea_learn_centres=True),
-        Experiment("alternating_noisy", "random CPG set per evaluation, signal noise 0.05 (Fig. 7)",
-                   cpg.SET_NAMES, 0.05, ea_learn_centres=True),
+        Experiment(
+            "nominal_fixed",
+            "nominal CPG, fixed centres for both methods (Fig. 5a)",
+            ("nominal",),
+            0.0,
+            ea_learn_centres=False,
+        ),
+        Experiment(
+            "nominal",
+            "nominal CPG, EA learns centres (Fig. 5b)",
+            ("nominal",),
+            0.0,
+            ea_learn_centres=True,
+        ),
+        Experiment(
+            "alternating",
+            "random CPG set per evaluation (Fig. 6)",
+            cpg.SET_NAMES,
+            0.0,
+            ea_learn_centres=True,
+        ),
+        Experiment(
+            "alternating_noisy",
+            "random CPG set per evaluation, signal noise 0.05 (Fig. 7)",
+            cpg.SET_NAMES,
+            0.05,
+            ea_learn_centres=True,
+        ),
     )
 }
 

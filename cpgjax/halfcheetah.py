@@ -18,7 +18,9 @@ from cpgjax import physics
 def _xml_path() -> str:
     import gymnasium
 
-    return os.path.join(os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "half_cheetah.xml")
+    return os.path.join(
+        os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "half_cheetah.xml"
+    )
 
 
 HALF_CHEETAH = physics.Morphology(

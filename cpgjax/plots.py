@@ -16,8 +16,21 @@ from cpgjax import io  # noqa: E402
 
 LABELS = {"ea": "Evolutionary (Algorithm 1)", "pibb": "RL-PI$^{BB}$"}
 COLOURS = {"ea": "tab:blue", "pibb": "tab:orange"}
-T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306,
-       9: 2.262, 10: 2.228, 15: 2.131, 20: 2.086, 30: 2.042}
+T95 = {
+    1: 12.706,
+    2: 4.303,
+    3: 3.182,
+    4: 2.776,
+    5: 2.571,
+    6: 2.447,
+    7: 2.365,
+    8: 2.306,
+    9: 2.262,
+    10: 2.228,
+    15: 2.131,
+    20: 2.086,
+    30: 2.042,
+}
 
 
 def rolling_mean(x: np.ndarray, window: int) -> np.ndarray:
@@ -77,8 +90,9 @@ def reward_curve(path, curves: dict[str, np.ndarray], title: str, window: int = 
 
 def cpg_signals(path, signals: dict[str, np.ndarray], title: str = "CPG signals"):
     """Plot ``{name: signal[T, 2]}`` one panel each (paper Fig. 2 / Fig. 3); write PNG."""
-    fig, axes = plt.subplots(len(signals), 1, figsize=(7, 2.2 * len(signals)), sharex=True,
-                             squeeze=False)
+    fig, axes = plt.subplots(
+        len(signals), 1, figsize=(7, 2.2 * len(signals)), sharex=True, squeeze=False
+    )
     for ax, (name, s) in zip(axes[:, 0], signals.items(), strict=True):
         ax.plot(s[:, 0], label="$a_1$")
         ax.plot(s[:, 1], label="$a_2$")

@@ -61,7 +61,7 @@ class Params(NamedTuple):
     centres: jax.Array | None  # [n_kernels, 2] or None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _fixed_centres_np(n_kernels: int) -> np.ndarray:
     phi, alpha = cpg.PARAMETER_SETS["nominal"]
     p = cpg.period_steps(phi, alpha)
@@ -79,7 +79,7 @@ def fixed_centres(n_kernels: int = 20) -> jax.Array:
     return jnp.asarray(_fixed_centres_np(n_kernels))
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def centre_bound() -> float:
     """Largest signal magnitude over the paper's sets: learned centres are clamped to it."""
     bound = 0.0

@@ -22,8 +22,18 @@ import sys
 import time
 from pathlib import Path
 
-DEFAULTS = dict(algorithm="both", generations=None, steps=None, backend="auto", seed=0,
-                seeds=None, chunk=10, checkpoint_every=5, eval_episodes=5, window=20)
+DEFAULTS = dict(
+    algorithm="both",
+    generations=None,
+    steps=None,
+    backend="auto",
+    seed=0,
+    seeds=None,
+    chunk=10,
+    checkpoint_every=5,
+    eval_episodes=5,
+    window=20,
+)
 CONFIG_FILE = "config.json"
 OUTPUTS = ("metrics.csv", "reward_curve.png", "summary.json", CONFIG_FILE)
 
@@ -37,28 +47,69 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
     p.add_argument("experiment", help="one of: " + ", ".join(experiments.EXPERIMENTS))
-    p.add_argument("--algorithm", choices=["ea", "pibb", "both"], default=None,
-                   help="which method to train (default: both)")
-    p.add_argument("--seeds", type=int, default=None,
-                   help="number of seeds trained together (default: 2 on the mujoco "
-                        "CPU backend, 10 on mjx)")
-    p.add_argument("--seed", type=int, default=None, help="first seed; seeds are S..S+N-1 (default: 0)")
-    p.add_argument("--generations", type=int, default=None,
-                   help="generations (EA) or epochs (PI^BB) (default: the paper's 500)")
-    p.add_argument("--steps", type=int, default=None,
-                   help="episode length in env steps (default: the paper's 1000)")
-    p.add_argument("--backend", choices=["auto", "mjx", "mujoco"], default=None,
-                   help="physics: mujoco (C, CPU), mjx (JAX, GPU), auto picks by device (default: auto)")
-    p.add_argument("--out", type=Path, default=None, help="output folder (default: runs/EXPERIMENT)")
-    p.add_argument("--resume", action="store_true", help="continue the run in --out from its checkpoint")
-    p.add_argument("--force", action="store_true", help="delete an existing run in --out and start over")
-    p.add_argument("--chunk", type=int, default=None,
-                   help="generations per compiled call between progress updates (default: 10)")
-    p.add_argument("--checkpoint-every", type=int, default=None,
-                   help="write a checkpoint every N chunks (default: 5)")
-    p.add_argument("--eval-episodes", type=int, default=None,
-                   help="episodes per policy, CPG set and noise level in the final evaluation (default: 5)")
-    p.add_argument("--window", type=int, default=None, help="rolling-mean window of the curves (default: 20)")
+    p.add_argument(
+        "--algorithm",
+        choices=["ea", "pibb", "both"],
+        default=None,
+        help="which method to train (default: both)",
+    )
+    p.add_argument(
+        "--seeds",
+        type=int,
+        default=None,
+        help="number of seeds trained together (default: 2 on the mujoco CPU backend, 10 on mjx)",
+    )
+    p.add_argument(
+        "--seed", type=int, default=None, help="first seed; seeds are S..S+N-1 (default: 0)"
+    )
+    p.add_argument(
+        "--generations",
+        type=int,
+        default=None,
+        help="generations (EA) or epochs (PI^BB) (default: the paper's 500)",
+    )
+    p.add_argument(
+        "--steps",
+        type=int,
+        default=None,
+        help="episode length in env steps (default: the paper's 1000)",
+    )
+    p.add_argument(
+        "--backend",
+        choices=["auto", "mjx", "mujoco"],
+        default=None,
+        help="physics: mujoco (C, CPU), mjx (JAX, GPU), auto picks by device (default: auto)",
+    )
+    p.add_argument(
+        "--out", type=Path, default=None, help="output folder (default: runs/EXPERIMENT)"
+    )
+    p.add_argument(
+        "--resume", action="store_true", help="continue the run in --out from its checkpoint"
+    )
+    p.add_argument(
+        "--force", action="store_true", help="delete an existing run in --out and start over"
+    )
+    p.add_argument(
+        "--chunk",
+        type=int,
+        default=None,
+        help="generations per compiled call between progress updates (default: 10)",
+    )
+    p.add_argument(
+        "--checkpoint-every",
+        type=int,
+        default=None,
+        help="write a checkpoint every N chunks (default: 5)",
+    )
+    p.add_argument(
+        "--eval-episodes",
+        type=int,
+        default=None,
+        help="episodes per policy, CPG set and noise level in the final evaluation (default: 5)",
+    )
+    p.add_argument(
+        "--window", type=int, default=None, help="rolling-mean window of the curves (default: 20)"
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -82,7 +133,9 @@ def _options(args: argparse.Namespace) -> dict:
 
         saved = io.read_json(out / CONFIG_FILE)
         if saved.get("experiment") != args.experiment:
-            raise UsageError(f"{out} holds experiment {saved.get('experiment')!r}, not {args.experiment!r}")
+            raise UsageError(
+                f"{out} holds experiment {saved.get('experiment')!r}, not {args.experiment!r}"
+            )
     opts = dict(DEFAULTS)
     opts.update({k: v for k, v in saved.items() if k in DEFAULTS})
     opts.update(given)
@@ -90,8 +143,16 @@ def _options(args: argparse.Namespace) -> dict:
     backend = physics.resolve_backend(opts["backend"])
     if opts["seeds"] is None:
         opts["seeds"] = 2 if backend == "mujoco" else 10
-    for name, low in [("seeds", 1), ("generations", 1), ("steps", 1), ("chunk", 1),
-                      ("checkpoint_every", 1), ("eval_episodes", 1), ("window", 1), ("seed", 0)]:
+    for name, low in [
+        ("seeds", 1),
+        ("generations", 1),
+        ("steps", 1),
+        ("chunk", 1),
+        ("checkpoint_every", 1),
+        ("eval_episodes", 1),
+        ("window", 1),
+        ("seed", 0),
+    ]:
         v = opts[name]
         if v is not None and v < low:
             flag = "--" + name.replace("_", "-")
@@ -108,7 +169,9 @@ def _prepare_out(out: Path, resume: bool, force: bool) -> None:
     if populated and not resume:
         is_run = (out / CONFIG_FILE).exists() or (out / "checkpoints").exists()
         if not force:
-            raise UsageError(f"{out} already holds a run; pass --resume to continue it or --force to start over")
+            raise UsageError(
+                f"{out} already holds a run; pass --resume to continue it or --force to start over"
+            )
         if not is_run:
             raise UsageError(f"--force refused: {out} is not a cpgjax run folder")
         shutil.rmtree(out)
@@ -133,34 +196,52 @@ def _main(argv) -> int:
     backend = physics.resolve_backend(opts["backend"])
     record = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}
     io.write_json(out / CONFIG_FILE, record)
-    configs = {a: trainer.TrainConfig(exp.name, a, opts["generations"], opts["steps"], opts["backend"])
-               for a in algs}
+    configs = {
+        a: trainer.TrainConfig(exp.name, a, opts["generations"], opts["steps"], opts["backend"])
+        for a in algs
+    }
     g_total = next(iter(configs.values())).n_generations
     steps = next(iter(configs.values())).eval_config.steps
-    print(f"cpgjax: {exp.name} ({exp.description}); {', '.join(algs)}; {len(seeds)} seed(s); "
-          f"{g_total} generations of {steps} steps; backend {backend} on {jax.devices()[0].device_kind}",
-          flush=True)
+    print(
+        f"cpgjax: {exp.name} ({exp.description}); {', '.join(algs)}; {len(seeds)} seed(s); "
+        f"{g_total} generations of {steps} steps; "
+        f"backend {backend} on {jax.devices()[0].device_kind}",
+        flush=True,
+    )
 
     results: dict[str, runner.RunResult] = {}
     t_start = time.perf_counter()
     for a in algs:
         results[a] = runner.run(
-            configs[a], seeds, out / "checkpoints" / a, resume=args.resume and
-            (out / "checkpoints" / a).exists(), chunk=opts["chunk"],
-            checkpoint_every=opts["checkpoint_every"], progress=not args.quiet,
+            configs[a],
+            seeds,
+            out / "checkpoints" / a,
+            resume=args.resume and (out / "checkpoints" / a).exists(),
+            chunk=opts["chunk"],
+            checkpoint_every=opts["checkpoint_every"],
+            progress=not args.quiet,
         )
         _write_metrics(out, exp.name, results)
     train_seconds = time.perf_counter() - t_start
 
-    summary = {"experiment": exp.name, "description": exp.description, "backend": backend,
-               "device": jax.devices()[0].device_kind, "seeds": seeds, "generations": g_total,
-               "steps": steps, "train_seconds_this_session": train_seconds, "algorithms": {}}
+    summary = {
+        "experiment": exp.name,
+        "description": exp.description,
+        "backend": backend,
+        "device": jax.devices()[0].device_kind,
+        "seeds": seeds,
+        "generations": g_total,
+        "steps": steps,
+        "train_seconds_this_session": train_seconds,
+        "algorithms": {},
+    }
     table = []
     for a, r in results.items():
         ec = configs[a].eval_config
         thetas = jax.numpy.asarray(r.best_params)
-        rows = evaluate.assess(ec, thetas, jax.random.key(10_000 + opts["seed"]),
-                               episodes=opts["eval_episodes"])
+        rows = evaluate.assess(
+            ec, thetas, jax.random.key(10_000 + opts["seed"]), episodes=opts["eval_episodes"]
+        )
         un = jax.vmap(lambda t, ec=ec: evaluate.unravel(ec, t))(thetas)
         arrays = {"theta": r.best_params, "seeds": np.asarray(seeds), "weights": un.weights}
         if un.centres is not None:
@@ -169,28 +250,39 @@ def _main(argv) -> int:
         final = plots.rolling_mean(r.best, opts["window"])[:, -1]
         summary["algorithms"][a] = {
             "learn_centres": ec.network.learn_centres,
-            "final_best_rolling_mean": {"mean": float(np.nanmean(final)),
-                                        "ci95": _ci(final), "per_seed": final.tolist()},
+            "final_best_rolling_mean": {
+                "mean": float(np.nanmean(final)),
+                "ci95": _ci(final),
+                "per_seed": final.tolist(),
+            },
             "final_generation_best": r.best[:, -1].tolist(),
             "wall_seconds": float(r.wall[-1]) if len(r.wall) else 0.0,
             "env_steps_per_seed": int(r.env_steps[-1]),
             "evaluation": rows,
         }
         table += [(a, row) for row in rows]
-    curve = plots.reward_curve(out / "reward_curve.png", {a: r.best for a, r in results.items()},
-                               f"{exp.name}: {exp.description}", window=opts["window"])
+    curve = plots.reward_curve(
+        out / "reward_curve.png",
+        {a: r.best for a, r in results.items()},
+        f"{exp.name}: {exp.description}",
+        window=opts["window"],
+    )
     io.write_json(out / "summary.json", summary)
 
     print()
     print(f"{'algorithm':9} {'CPG set':8} {'noise':>5} {'return':>9} {'velocity m/s':>13}")
     for a, row in table:
-        print(f"{a:9} {row['cpg_set']:8} {row['noise_sigma']:5.2f} {row['mean_return']:9.1f} "
-              f"{row['mean_velocity']:13.2f}")
+        print(
+            f"{a:9} {row['cpg_set']:8} {row['noise_sigma']:5.2f} {row['mean_return']:9.1f} "
+            f"{row['mean_velocity']:13.2f}"
+        )
     print()
     for a, s in summary["algorithms"].items():
         f = s["final_best_rolling_mean"]
-        print(f"{a}: final best (rolling mean {opts['window']}) {f['mean']:.1f} ± {f['ci95']:.1f} "
-              f"(95% CI over {len(seeds)} seeds)")
+        print(
+            f"{a}: final best (rolling mean {opts['window']}) {f['mean']:.1f} ± {f['ci95']:.1f} "
+            f"(95% CI over {len(seeds)} seeds)"
+        )
     print(f"figure:  {curve}")
     print(f"metrics: {out / 'metrics.csv'}")
     print(f"summary: {out / 'summary.json'}")
@@ -216,10 +308,32 @@ def _write_metrics(out: Path, experiment: str, results: dict) -> None:
     for a, r in results.items():
         for i, seed in enumerate(r.seeds):
             for g in range(r.best.shape[1]):
-                rows.append([experiment, a, seed, g + 1, f"{r.best[i, g]:.6g}",
-                             f"{r.mean[i, g]:.6g}", int(r.env_steps[g]), f"{r.wall[g]:.3f}"])
-    io.write_csv(out / "metrics.csv", ["experiment", "algorithm", "seed", "generation", "best",
-                                       "mean", "env_steps", "wall_seconds"], rows)
+                rows.append(
+                    [
+                        experiment,
+                        a,
+                        seed,
+                        g + 1,
+                        f"{r.best[i, g]:.6g}",
+                        f"{r.mean[i, g]:.6g}",
+                        int(r.env_steps[g]),
+                        f"{r.wall[g]:.3f}",
+                    ]
+                )
+    io.write_csv(
+        out / "metrics.csv",
+        [
+            "experiment",
+            "algorithm",
+            "seed",
+            "generation",
+            "best",
+            "mean",
+            "env_steps",
+            "wall_seconds",
+        ],
+        rows,
+    )
 
 
 def main(argv=None) -> int:
@@ -235,11 +349,12 @@ def main(argv=None) -> int:
         print(f"\ncpgjax.run: interrupted: {e}; continue with --resume", file=sys.stderr)
         return 130
     except KeyboardInterrupt:
-        print("\ncpgjax.run: interrupted; continue with --resume from the last checkpoint",
-              file=sys.stderr)
+        print(
+            "\ncpgjax.run: interrupted; continue with --resume from the last checkpoint",
+            file=sys.stderr,
+        )
         return 130
 
 
 if __name__ == "__main__":
     sys.exit(main())
-

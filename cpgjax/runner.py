@@ -96,17 +96,23 @@ def save_checkpoint(directory: Path, state, history: dict, meta: dict) -> None:
     mngr = _manager(directory)
     if step in mngr.all_steps():
         return
-    mngr.save(step, args=ocp.args.Composite(
-        state=ocp.args.StandardSave(state),
-        history=ocp.args.StandardSave(history),
-        meta=ocp.args.JsonSave(meta),
-    ))
+    mngr.save(
+        step,
+        args=ocp.args.Composite(
+            state=ocp.args.StandardSave(state),
+            history=ocp.args.StandardSave(history),
+            meta=ocp.args.JsonSave(meta),
+        ),
+    )
     mngr.wait_until_finished()
     mngr.close()
 
 
-def load_checkpoint(directory: Path, template) -> tuple[Any, dict, dict]:
-    """The latest checkpoint ``(state, history, meta)``; RunError if missing or unreadable."""
+def load_checkpoint(directory: Path, template, fp: dict) -> tuple[Any, dict, dict]:
+    """The latest checkpoint ``(state, history, meta)``.
+
+    RunError if it is missing, unreadable, or was written for another configuration.
+    """
     import orbax.checkpoint as ocp
 
     if not directory.exists():
@@ -116,18 +122,26 @@ def load_checkpoint(directory: Path, template) -> tuple[Any, dict, dict]:
         step = mngr.latest_step()
         if step is None:
             raise RunError(f"no checkpoint to resume in {directory}")
-        r = mngr.restore(step, args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(jax.eval_shape(lambda: template)),
-            history=ocp.args.StandardRestore(),
-            meta=ocp.args.JsonRestore(),
-        ))
+        meta = mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
+        if dict(meta).get("fingerprint") != fp:
+            raise RunError(
+                f"checkpoint in {directory} is from another configuration; "
+                "use a new --out or --force to start over"
+            )
+        r = mngr.restore(
+            step,
+            args=ocp.args.Composite(
+                state=ocp.args.StandardRestore(jax.eval_shape(lambda: template)),
+                history=ocp.args.StandardRestore(),
+            ),
+        )
         mngr.close()
     except RunError:
         raise
     except Exception as e:  # orbax raises many types for damaged files
         msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
         raise RunError(f"checkpoint in {directory} is corrupted or unreadable ({msg})") from None
-    return r["state"], {k: np.asarray(v) for k, v in r["history"].items()}, dict(r["meta"])
+    return r["state"], {k: np.asarray(v) for k, v in r["history"].items()}, dict(meta)
 
 
 def run(
@@ -162,12 +176,7 @@ def run(
     mean = np.zeros((len(seeds), 0), np.float32)
     wall = np.zeros((0,), np.float64)
     if resume:
-        state, hist, meta = load_checkpoint(checkpoint_dir, state)
-        if meta.get("fingerprint") != fp:
-            raise RunError(
-                f"checkpoint in {checkpoint_dir} is from another configuration; "
-                "use a new --out or --force to start over"
-            )
+        state, hist, _ = load_checkpoint(checkpoint_dir, state, fp)
         best, mean, wall = hist["best"], hist["mean"], hist["wall"]
         if best.shape[1] > total:
             raise RunError(
@@ -220,5 +229,12 @@ def run(
 def _bar(total: int, initial: int, desc: str, enabled: bool):
     from tqdm.auto import tqdm
 
-    return tqdm(total=total, initial=initial, desc=desc, unit="gen", disable=not enabled,
-                dynamic_ncols=True, leave=True)
+    return tqdm(
+        total=total,
+        initial=initial,
+        desc=desc,
+        unit="gen",
+        disable=not enabled,
+        dynamic_ncols=True,
+        leave=True,
+    )

@@ -71,8 +71,12 @@ def build_algorithm(config: TrainConfig) -> Algorithm:
     fitness = functools.partial(evaluate.fitness, ec)
     init_theta = functools.partial(evaluate.init_theta, config=ec)
     if config.algorithm == "ea":
-        return ea.make(config.ea, fitness, lambda k: init_theta(k),
-                       project=functools.partial(evaluate.project, ec))
+        return ea.make(
+            config.ea,
+            fitness,
+            lambda k: init_theta(k),
+            project=functools.partial(evaluate.project, ec),
+        )
     return pibb.make(config.pibb, fitness, lambda k: init_theta(k))
 
 
@@ -100,8 +104,9 @@ def make_train(config: TrainConfig) -> Trainer:
         return TrainState(alg.init(jax.random.fold_in(key, 0)), raw_key, jnp.int32(0))
 
     def step_one(state: TrainState, _) -> tuple[TrainState, Metrics]:
-        key = jax.random.fold_in(jax.random.fold_in(jax.random.wrap_key_data(state.key), 1),
-                                 state.generation)
+        key = jax.random.fold_in(
+            jax.random.fold_in(jax.random.wrap_key_data(state.key), 1), state.generation
+        )
         alg_state, metrics = alg.step(state.alg, key)
         return TrainState(alg_state, state.key, state.generation + 1), metrics
 

@@ -9,8 +9,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpgjax import physics, rbfn
 from cpgjax import halfcheetah as hc
+from cpgjax import physics, rbfn
 from cpgjax.physics import mujoco_c
 
 
@@ -135,8 +135,9 @@ def test_callable_under_jit_vmap_scan_with_one_batched_call(monkeypatch):
     f = jax.jit(jax.vmap(lambda a, p, v: hc.episode_return(a, p, v, backend="mujoco")))
     r = f(acts, qp, qv)
     assert calls == [s * b]  # the whole (seed x population) batch in one call
-    single = np.stack([np.asarray(hc.episode_return(acts[i], qp[i], qv[i], backend="mujoco"))
-                       for i in range(s)])
+    single = np.stack(
+        [np.asarray(hc.episode_return(acts[i], qp[i], qv[i], backend="mujoco")) for i in range(s)]
+    )
     np.testing.assert_allclose(np.asarray(r), single, rtol=1e-6)
 
     def body(c, x):
@@ -167,7 +168,9 @@ def test_bad_shapes(acts, qp, qv, word):
 
 def test_non_finite_actions_and_unknown_backend():
     a = jnp.zeros((1, 5, 6)).at[0, 2, 1].set(jnp.nan)
-    with pytest.raises(ValueError, match=r"actions has a non-finite entry nan at index \(0, 2, 1\)"):
+    with pytest.raises(
+        ValueError, match=r"actions has a non-finite entry nan at index \(0, 2, 1\)"
+    ):
         hc.episode_return(a, jnp.zeros((1, 9)), jnp.zeros((1, 9)))
     with pytest.raises(ValueError, match="unknown backend 'gpu'; allowed: auto, mujoco, mjx"):
         hc.episode_return(jnp.zeros((1, 5, 6)), jnp.zeros((1, 9)), jnp.zeros((1, 9)), backend="gpu")

@@ -50,9 +50,7 @@ class EAConfig:
                 f"mutation_fraction={self.mutation_fraction} is out of range; allowed: (0, 1]"
             )
         if not self.mutation_sigma >= 0:
-            raise ValueError(
-                f"mutation_sigma={self.mutation_sigma} is out of range; allowed: >= 0"
-            )
+            raise ValueError(f"mutation_sigma={self.mutation_sigma} is out of range; allowed: >= 0")
 
     def n_mutated(self, dim: int) -> int:
         """How many parameters a child mutates: ``int(fraction * dim)``, at least 1."""

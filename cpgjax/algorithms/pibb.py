@@ -57,7 +57,9 @@ def weights(f: jax.Array, h: float) -> jax.Array:
     return jnp.where(total > 0, s / jnp.where(total > 0, total, 1.0), 0.0)
 
 
-def make(config: PIBBConfig, fitness: Fitness, init_theta, theta0: jax.Array | None = None) -> Algorithm:
+def make(
+    config: PIBBConfig, fitness: Fitness, init_theta, theta0: jax.Array | None = None
+) -> Algorithm:
     """PI^BB over flat parameters; ``theta0`` is an optional warm start."""
 
     def init(key: jax.Array) -> PIBBState:

@@ -64,7 +64,7 @@ class Morphology:
         return m.nq, m.nv, m.nu
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _load_model(xml_path: str) -> mujoco.MjModel:
     with _captured_stderr() as captured:
         model = mujoco.MjModel.from_xml_path(xml_path)

@@ -41,7 +41,7 @@ def set_options(options: MJXOptions) -> None:
     OPTIONS = options
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _put_model(morph: Morphology, x64: bool, iterations, ls_iterations):
     m = morph.model()
     if iterations is not None or ls_iterations is not None:

@@ -1,0 +1,186 @@
+import csv
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from cpgjax import run
+
+TINY = [
+    "--generations",
+    "4",
+    "--steps",
+    "30",
+    "--seeds",
+    "2",
+    "--chunk",
+    "2",
+    "--eval-episodes",
+    "2",
+    "--quiet",
+    "--backend",
+    "mujoco",
+]
+
+
+def cli(*args):
+    return run.main([str(a) for a in args])
+
+
+def read_csv(path):
+    with open(path) as f:
+        return list(csv.DictReader(f))
+
+
+def test_end_to_end_outputs(tmp_path, capsys):
+    out = tmp_path / "run"
+    assert cli("alternating", *TINY, "--out", out) == 0
+    text = capsys.readouterr().out
+    assert "figure:" in text and str(out / "reward_curve.png") in text
+    for name in [
+        "metrics.csv",
+        "reward_curve.png",
+        "summary.json",
+        "config.json",
+        "best_params_ea.npz",
+        "best_params_pibb.npz",
+    ]:
+        assert (out / name).stat().st_size > 0, name
+    assert (out / "reward_curve.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    rows = read_csv(out / "metrics.csv")
+    assert list(rows[0]) == [
+        "experiment",
+        "algorithm",
+        "seed",
+        "generation",
+        "best",
+        "mean",
+        "env_steps",
+        "wall_seconds",
+    ]
+    assert len(rows) == 2 * 2 * 4  # algorithms x seeds x generations
+    ea_rows = [r for r in rows if r["algorithm"] == "ea" and r["seed"] == "0"]
+    assert [int(r["env_steps"]) for r in ea_rows] == [(10 + 20 * g) * 30 for g in range(1, 5)]
+    summary = json.loads((out / "summary.json").read_text())
+    assert set(summary["algorithms"]) == {"ea", "pibb"}
+    ev = summary["algorithms"]["ea"]["evaluation"]
+    assert {(r["cpg_set"], r["noise_sigma"]) for r in ev} == {
+        (s, n) for s in ("nominal", "medium", "high") for n in (0.0, 0.05)
+    }
+    p = np.load(out / "best_params_ea.npz")
+    assert p["theta"].shape == (2, 160) and p["centres"].shape == (2, 20, 2)
+    assert np.load(out / "best_params_pibb.npz")["theta"].shape == (2, 120)
+    # final best in the summary is the curve's last rolling-mean value
+    best = np.array(
+        [
+            [float(r["best"]) for r in rows if r["algorithm"] == "ea" and r["seed"] == s]
+            for s in ("0", "1")
+        ]
+    )
+    assert summary["algorithms"]["ea"]["final_best_rolling_mean"]["per_seed"] == pytest.approx(
+        best.mean(axis=1), rel=1e-5
+    )
+
+    # an existing run is never overwritten without --resume or --force
+    before = (out / "metrics.csv").read_bytes()
+    assert cli("alternating", *TINY, "--out", out) == 2
+    assert "already holds a run" in capsys.readouterr().err
+    assert (out / "metrics.csv").read_bytes() == before
+    # --resume of a finished run reproduces its numbers exactly
+    assert cli("alternating", "--resume", "--quiet", "--out", out) == 0
+    assert (out / "metrics.csv").read_text().splitlines()[1].split(",")[
+        :6
+    ] == before.decode().splitlines()[1].split(",")[:6]
+    assert [r["best"] for r in read_csv(out / "metrics.csv")] == [r["best"] for r in rows]
+
+
+@pytest.mark.parametrize(
+    "args,msg",
+    [
+        (
+            ["walk"],
+            "unknown experiment 'walk'; "
+            "allowed: nominal_fixed, nominal, alternating, alternating_noisy",
+        ),
+        (["nominal", "--seeds", "0"], "--seeds=0 is out of range; allowed: >= 1"),
+        (["nominal", "--generations", "-3"], "--generations=-3 is out of range"),
+        (["nominal", "--steps", "0"], "--steps=0 is out of range"),
+        (["nominal", "--resume"], "nothing to resume"),
+    ],
+)
+def test_bad_input_one_line_exit_2(tmp_path, capsys, args, msg):
+    assert cli(*args, "--out", tmp_path / "x") == 2
+    err = capsys.readouterr().err.strip()
+    assert msg in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_contradictory_and_unknown_choice(tmp_path, capsys):
+    out = tmp_path / "r"
+    out.mkdir()
+    (out / "config.json").write_text('{"experiment": "nominal"}')
+    assert cli("nominal", "--resume", "--force", "--out", out) == 2
+    assert "contradict" in capsys.readouterr().err
+    with pytest.raises(SystemExit) as e:  # argparse: exit code 2 for an invalid choice
+        cli("nominal", "--backend", "gpu")
+    assert e.value.code == 2
+
+
+def test_force_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
+    (tmp_path / "precious.txt").write_text("keep me")
+    assert cli("nominal", *TINY, "--out", tmp_path, "--force") == 2
+    assert (tmp_path / "precious.txt").read_text() == "keep me"
+
+
+def test_ctrl_c_checkpoints_and_resume_completes(tmp_path):
+    out = tmp_path / "run"
+    args = [
+        "nominal",
+        "--algorithm",
+        "ea",
+        "--generations",
+        "300",
+        "--steps",
+        "30",
+        "--seeds",
+        "1",
+        "--chunk",
+        "5",
+        "--checkpoint-every",
+        "1",
+        "--quiet",
+        "--backend",
+        "mujoco",
+        "--eval-episodes",
+        "1",
+        "--out",
+        str(out),
+    ]
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "cpgjax.run", *args],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+    deadline = time.time() + 240
+    while not (out / "checkpoints" / "ea").exists() and time.time() < deadline:
+        time.sleep(0.05)  # the first chunk is done: compiled and running
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=240)
+    assert proc.returncode == 130, err[-2000:]
+    assert "--resume" in err and "Traceback" not in err
+    assert (out / "checkpoints" / "ea").exists()
+    assert not (out / "summary.json").exists()
+    assert run.main([*args[:1], "--resume", "--quiet", "--out", str(out)]) == 0
+    rows = read_csv(out / "metrics.csv")
+    assert [int(r["generation"]) for r in rows] == list(range(1, 301))
+    # identical to an uninterrupted run
+    ref = tmp_path / "ref"
+    assert run.main([*args[:-1], str(ref)]) == 0
+    assert [r["best"] for r in read_csv(ref / "metrics.csv")] == [r["best"] for r in rows]

@@ -1,0 +1,119 @@
+import jax
+import numpy as np
+import pytest
+
+from cpgjax import runner, trainer
+from cpgjax.algorithms import ea
+
+STEPS = 40
+
+
+def cfg(alg="ea", exp="alternating_noisy", gens=6, **kw):
+    return trainer.TrainConfig(exp, alg, generations=gens, steps=STEPS, backend="mujoco", **kw)
+
+
+@pytest.mark.parametrize("alg", ["ea", "pibb"])
+def test_same_seed_bit_identical_and_chunking_invisible(alg):
+    tr = trainer.make_train(cfg(alg))
+    s1, m1 = tr.train([3, 4])
+    s2, m2 = tr.run_chunk(tr.run_chunk(tr.init([3, 4]), 2)[0], 4)
+    tr_again = trainer.make_train(cfg(alg))
+    s3, m3 = tr_again.train([3, 4])
+    np.testing.assert_array_equal(np.asarray(m1.best), np.asarray(m3.best))
+    np.testing.assert_array_equal(np.asarray(m1.best)[:, 2:], np.asarray(m2.best))
+    np.testing.assert_array_equal(np.asarray(tr.best(s1)), np.asarray(tr.best(s2)))
+    np.testing.assert_array_equal(np.asarray(tr.best(s1)), np.asarray(tr_again.best(s3)))
+
+
+def test_seeds_differ_and_shapes():
+    tr = trainer.make_train(cfg("ea"))
+    s, m = tr.train([0, 1, 2])
+    assert m.best.shape == (3, 6) and tr.best(s).shape == (3, 160)
+    assert len({float(b) for b in np.asarray(m.best[:, 0])}) == 3
+    assert np.all(np.asarray(s.generation) == 6)
+
+
+def test_fixed_centres_dimension():
+    assert trainer.make_train(cfg("ea", "nominal_fixed")).best(
+        trainer.make_train(cfg("ea", "nominal_fixed")).init([0])
+    ).shape == (1, 120)
+    assert trainer.make_train(cfg("pibb", "nominal")).best(
+        trainer.make_train(cfg("pibb", "nominal")).init([0])
+    ).shape == (1, 120)
+
+
+def test_run_chunk_does_not_recompile():
+    tr = trainer.make_train(cfg("pibb"))
+    s = tr.init([0])
+    s, _ = tr.run_chunk(s, 2)
+    n = tr.run_chunk._cache_size()
+    s, _ = tr.run_chunk(s, 2)
+    s, _ = tr.run_chunk(s, 2)
+    assert tr.run_chunk._cache_size() == n == 1
+
+
+def test_seed_batch_matches_single_seed():
+    tr = trainer.make_train(cfg("ea"))
+    _, both = tr.train([5, 6])
+    _, alone = tr.train([6])
+    np.testing.assert_allclose(np.asarray(both.best[1]), np.asarray(alone.best[0]), rtol=1e-5)
+
+
+@pytest.mark.parametrize("alg", ["ea", "pibb"])
+def test_learning_on_half_cheetah(alg):
+    # fixed seeds, deterministic: improvement of the best over a short run on real physics
+    c = trainer.TrainConfig(
+        "nominal",
+        alg,
+        generations=25,
+        steps=100,
+        backend="mujoco",
+        ea=ea.EAConfig(mutation_sigma=0.05),
+    )
+    _, m = trainer.make_train(c).train([0, 1])
+    best = np.asarray(m.best)
+    assert np.all(best[:, -5:].mean(axis=1) > best[:, :5].mean(axis=1) + 2.0)
+
+
+def test_resume_equals_uninterrupted(tmp_path):
+    c = cfg("ea", gens=7)
+    whole = runner.run(c, [0, 1], tmp_path / "a", chunk=3, progress=False)
+    with pytest.raises(runner.Interrupted):
+        runner.run(c, [0, 1], tmp_path / "b", chunk=3, progress=False, stop_after=4)
+    resumed = runner.run(c, [0, 1], tmp_path / "b", chunk=3, progress=False, resume=True)
+    np.testing.assert_array_equal(whole.best, resumed.best)
+    np.testing.assert_array_equal(whole.mean, resumed.mean)
+    np.testing.assert_array_equal(whole.best_params, resumed.best_params)
+    assert resumed.wall.shape == (7,) and np.all(np.diff(resumed.wall) >= 0)
+
+
+def test_checkpoint_from_another_config_and_corruption(tmp_path):
+    c = cfg("pibb", gens=2)
+    runner.run(c, [0], tmp_path / "ck", progress=False)
+    with pytest.raises(runner.RunError, match="another configuration"):
+        runner.run(
+            cfg("pibb", gens=2, pibb=trainer.pibb.PIBBConfig(sigma0=0.1)),
+            [0],
+            tmp_path / "ck",
+            progress=False,
+            resume=True,
+        )
+    with pytest.raises(runner.RunError, match="another configuration"):
+        runner.run(c, [0, 1], tmp_path / "ck", progress=False, resume=True)
+    with pytest.raises(runner.RunError, match="no checkpoint"):
+        runner.run(c, [0], tmp_path / "missing", progress=False, resume=True)
+    for f in (tmp_path / "ck").rglob("*"):
+        if f.is_file() and f.stat().st_size > 0:
+            f.write_bytes(b"\x00garbage")
+    with pytest.raises(runner.RunError, match="corrupted or unreadable"):
+        runner.run(c, [0], tmp_path / "ck", progress=False, resume=True)
+
+
+def test_bad_train_config():
+    with pytest.raises(ValueError, match="unknown experiment 'walk'; allowed: nominal_fixed"):
+        trainer.TrainConfig("walk")
+    with pytest.raises(ValueError, match="unknown algorithm 'cma'"):
+        trainer.TrainConfig("nominal", "cma")
+    with pytest.raises(ValueError, match="generations=0"):
+        trainer.TrainConfig("nominal", generations=0)
+    assert jax.default_backend() == "cpu"
