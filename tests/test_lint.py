@@ -1,7 +1,7 @@
 """ruff (lint and format) over the whole project: CI enforces style through the tests."""
 
-import shutil
 import subprocess
+import sys
 from pathlib import Path
 
 import pytest
@@ -11,7 +11,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 @pytest.mark.parametrize("cmd", [["check", "."], ["format", "--check", "."]])
 def test_ruff(cmd):
-    ruff = shutil.which("ruff")
-    assert ruff, "ruff is part of the test extra: pip install -e '.[test]'"
-    out = subprocess.run([ruff, *cmd], cwd=ROOT, capture_output=True, text=True)
+    out = subprocess.run(
+        [sys.executable, "-m", "ruff", *cmd], cwd=ROOT, capture_output=True, text=True
+    )
     assert out.returncode == 0, out.stdout[-3000:] + out.stderr[-1000:]
