@@ -81,10 +81,19 @@ def project(config: EvalConfig, theta: jax.Array) -> jax.Array:
     return out.reshape(theta.shape)
 
 
-def rollout(
+class Episodes(NamedTuple):
+    """The inputs of a batch of open-loop episodes."""
+
+    actions: jax.Array  # [N, T, nu]
+    qpos0: jax.Array  # [N, nq]
+    qvel0: jax.Array  # [N, nv]
+    set_index: jax.Array  # [N]
+
+
+def episodes(
     config: EvalConfig, theta: jax.Array, key: jax.Array, set_index: jax.Array | None = None
-) -> Outcome:
-    """Simulate ``theta[N, D]``: one episode each, with fresh randomness from ``key``.
+) -> Episodes:
+    """Actions and initial states of ``theta[N, D]``'s episodes, fresh randomness from ``key``.
 
     ``set_index[N]`` forces the CPG set of each episode; by default it is drawn.
     """
@@ -101,10 +110,18 @@ def rollout(
     qpos0, qvel0 = jax.vmap(lambda k: physics.reset_state(k, config.morph))(
         jax.random.split(k_reset, n)
     )
+    return Episodes(acts, qpos0, qvel0, set_index)
+
+
+def rollout(
+    config: EvalConfig, theta: jax.Array, key: jax.Array, set_index: jax.Array | None = None
+) -> Outcome:
+    """Simulate ``theta[N, D]``: one episode each (see :func:`episodes`)."""
+    ep = episodes(config, theta, key, set_index)
     ret, disp = physics.episode_outcome(
-        acts, qpos0, qvel0, morph=config.morph, backend=config.backend
+        ep.actions, ep.qpos0, ep.qvel0, morph=config.morph, backend=config.backend
     )
-    return Outcome(ret, disp / (config.steps * config.morph.dt), set_index)
+    return Outcome(ret, disp / (config.steps * config.morph.dt), ep.set_index)
 
 
 def fitness(config: EvalConfig, theta: jax.Array, key: jax.Array) -> jax.Array:

@@ -66,7 +66,7 @@ class Morphology:
 
 @functools.cache
 def _load_model(xml_path: str) -> mujoco.MjModel:
-    with _captured_stderr() as captured:
+    with captured_stderr() as captured:
         model = mujoco.MjModel.from_xml_path(xml_path)
     for line in captured():
         log.info("mujoco: %s", line)
@@ -74,7 +74,7 @@ def _load_model(xml_path: str) -> mujoco.MjModel:
 
 
 @contextlib.contextmanager
-def _captured_stderr():
+def captured_stderr():
     """Capture what C code writes to file descriptor 2 (MuJoCo's compiler warnings)."""
     lines: list[str] = []
     with tempfile.TemporaryFile(mode="w+b") as tmp:
