@@ -10,6 +10,9 @@ the output folder:
 - ``summary.json``: configuration, final rewards, the per-set evaluation table
 - ``checkpoints/<algorithm>/``: orbax checkpoints (``--resume`` continues from the latest)
 
+``python -m cpgjax.run all`` runs every experiment into ``--out/<experiment>`` (default
+``runs/``) and then writes the report (:mod:`cpgjax.report`) to ``--out/report``.
+
 Bad input prints one line and exits with code 2; Ctrl-C saves a checkpoint and exits 130.
 """
 
@@ -46,7 +49,12 @@ def build_parser() -> argparse.ArgumentParser:
         description="Train CPG-RBFN Half Cheetah controllers with the paper's EA and PI^BB.",
         formatter_class=argparse.ArgumentDefaultsHelpFormatter,
     )
-    p.add_argument("experiment", help="one of: " + ", ".join(experiments.EXPERIMENTS))
+    p.add_argument(
+        "experiment",
+        help="one of: "
+        + ", ".join(experiments.EXPERIMENTS)
+        + "; or all: every experiment into --out/<name> (default runs/), then the report",
+    )
     p.add_argument(
         "--algorithm",
         choices=["ea", "pibb", "both"],
@@ -181,6 +189,23 @@ def _prepare_out(out: Path, resume: bool, force: bool) -> None:
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    if args.experiment != "all":
+        return _run_one(args)
+    from cpgjax import experiments, report
+
+    base = args.out or Path("runs")
+    for name in experiments.EXPERIMENTS:
+        sub = argparse.Namespace(**vars(args))
+        sub.experiment, sub.out = name, base / name
+        sub.resume = args.resume and (sub.out / CONFIG_FILE).exists()  # not begun: start it
+        _run_one(sub)
+        print()
+    path = report.write(base, base / "report")
+    print(f"report:  {path}")
+    return 0
+
+
+def _run_one(args: argparse.Namespace) -> int:
     opts = _options(args)
     out: Path = opts["out"]
     _prepare_out(out, args.resume, args.force)

@@ -1,0 +1,250 @@
+"""The reproduction report: figures and ``results.md`` from finished runs, no retraining.
+
+``python -m cpgjax.report RUNS_DIR`` reads every ``RUNS_DIR/<experiment>/`` written by
+``python -m cpgjax.run`` (metrics.csv, summary.json, best_params_*.npz) and writes to
+``--out`` (default ``RUNS_DIR/report``):
+
+- ``fig2_cpg_signals.png``, ``fig3_noisy_signal.png``: the CPG inputs;
+- ``fig5a_nominal_fixed.png``, ``fig5b_nominal.png``, ``fig6_alternating.png``,
+  ``fig7_alternating_noisy.png``: reward curves, mean over seeds with 95% bands;
+- ``fig4_gait.png`` and ``gait.gif``: the learned gait rendered offscreen (if it renders);
+- ``noise_sweep.json``: returns of the trained policies under signal noise 0 ... 0.2;
+- ``results.md``: the tables, beside the paper's claims.
+"""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import sys
+from pathlib import Path
+
+import numpy as np
+
+FIGURES = {
+    "nominal_fixed": "fig5a",
+    "nominal": "fig5b",
+    "alternating": "fig6",
+    "alternating_noisy": "fig7",
+}
+PAPER = {
+    ("nominal_fixed", "ea"): "below PI^BB",
+    ("nominal_fixed", "pibb"): "reference (fixed centres)",
+    ("nominal", "ea"): "matches PI^BB, converges later",
+    ("nominal", "pibb"): "reference",
+    ("alternating", "ea"): "> 1000",
+    ("alternating", "pibb"): "stuck near 400",
+    ("alternating_noisy", "ea"): "≈ 1200 within 500 generations",
+    ("alternating_noisy", "pibb"): "no meaningful locomotion",
+}
+SWEEP = (0.0, 0.025, 0.05, 0.1, 0.2)
+
+
+def load_best(run_dir: Path) -> dict[str, np.ndarray]:
+    """``{algorithm: best[S, G]}`` from a run's metrics.csv."""
+    per: dict[str, dict[int, list[tuple[int, float]]]] = {}
+    with open(run_dir / "metrics.csv") as f:
+        for r in csv.DictReader(f):
+            per.setdefault(r["algorithm"], {}).setdefault(int(r["seed"]), []).append(
+                (int(r["generation"]), float(r["best"]) if r["best"] != "nan" else np.nan)
+            )
+    out = {}
+    for alg, seeds in per.items():
+        out[alg] = np.array([[b for _, b in sorted(v)] for _, v in sorted(seeds.items())])
+    return out
+
+
+def signal_figures(out: Path) -> list[Path]:
+    """Figs. 2 and 3: the three CPG sets, and the nominal set with noise 0.05."""
+    import jax
+
+    from cpgjax import cpg, plots
+
+    tab = cpg.set_table()
+    sig = {
+        f"{n} (phi = {cpg.PARAMETER_SETS[n][0] / np.pi:.2f} pi)": np.asarray(
+            cpg.set_signal(jax.random.key(0), tab, i, 120).current
+        )
+        for i, n in enumerate(cpg.SET_NAMES)
+    }
+    noisy = {
+        "nominal, noise sigma 0.05": np.asarray(
+            cpg.set_signal(jax.random.key(0), tab, 0, 120, 0.05).current
+        )
+    }
+    return [
+        plots.cpg_signals(out / "fig2_cpg_signals.png", sig, "CPG input signals (Fig. 2)"),
+        plots.cpg_signals(out / "fig3_noisy_signal.png", noisy, "Noisy CPG input (Fig. 3)"),
+    ]
+
+
+def noise_sweep(runs: Path, levels=SWEEP, episodes: int = 5) -> dict:
+    """Return of the alternating and alternating_noisy policies under each noise level."""
+    import jax
+
+    from cpgjax import evaluate, experiments
+
+    res = {}
+    for exp_name in ("alternating", "alternating_noisy"):
+        d = runs / exp_name
+        for alg in ("ea", "pibb"):
+            p = d / f"best_params_{alg}.npz"
+            if not p.exists():
+                continue
+            import dataclasses
+
+            ec = experiments.get(exp_name).eval_config(alg, backend="auto")
+            ec = dataclasses.replace(ec, steps=_steps(d))
+            rows = evaluate.assess(
+                ec,
+                jax.numpy.asarray(np.load(p)["theta"]),
+                jax.random.key(7),
+                episodes=episodes,
+                noise_levels=levels,
+            )
+            res[f"{exp_name}/{alg}"] = {
+                str(s): float(np.mean([r["mean_return"] for r in rows if r["noise_sigma"] == s]))
+                for s in levels
+            }
+    return res
+
+
+def _steps(run_dir: Path) -> int:
+    from cpgjax import io
+
+    return int(io.read_json(run_dir / "summary.json")["steps"])
+
+
+def gait(runs: Path, out: Path) -> list[Path]:
+    """Fig. 4: the alternating_noisy EA policy of seed 0, rendered through Gymnasium."""
+    from cpgjax import replay
+
+    d = runs / "alternating_noisy"
+    if not (d / "best_params_ea.npz").exists():
+        d = next((runs / e for e in FIGURES if (runs / e / "best_params_ea.npz").exists()), None)
+        if d is None:
+            return []
+    theta, exp, steps = replay.load_policy(d, "ea", 0)
+    try:
+        r = replay.replay(
+            theta, exp, "ea", steps=min(steps, 300), cpg_set="nominal", render_every=3
+        )
+    except Exception as e:  # no GL context on this machine
+        print(f"cpgjax.report: gait not rendered ({str(e).splitlines()[0][:120]})", file=sys.stderr)
+        return []
+    return [
+        replay.write_strip(out / "fig4_gait.png", r.frames, title=f"{exp} / EA (Fig. 4)"),
+        replay.write_video(out / "gait.gif", r.frames),
+    ]
+
+
+def write(runs: Path, out: Path, *, sweep: bool = True, render: bool = True) -> Path:
+    """Write every figure and results.md; returns the path of results.md."""
+    from cpgjax import io, plots
+
+    out.mkdir(parents=True, exist_ok=True)
+    signal_figures(out)
+    lines = ["# cpgjax reproduction results", ""]
+    meta = None
+    table = [
+        "| experiment | algorithm | seeds | final best (rolling mean 20), mean ± 95% CI | paper |",
+        "|---|---|---|---|---|",
+    ]
+    velocity = []
+    for exp, fig in FIGURES.items():
+        d = runs / exp
+        if not (d / "metrics.csv").exists():
+            continue
+        summary = io.read_json(d / "summary.json")
+        meta = meta or summary
+        curves = load_best(d)
+        plots.reward_curve(out / f"{fig}_{exp}.png", curves, f"{exp}: {summary['description']}")
+        for alg, best in curves.items():
+            final = plots.rolling_mean(best, 20)[:, -1]
+            ci = (
+                plots.t95(len(final)) * np.nanstd(final, ddof=1) / np.sqrt(len(final))
+                if len(final) > 1
+                else float("nan")
+            )
+            table.append(
+                f"| {exp} | {alg} | {len(final)} | {np.nanmean(final):.0f} ± {ci:.0f} "
+                f"| {PAPER.get((exp, alg), '')} |"
+            )
+            if exp.startswith("alternating"):
+                for row in summary["algorithms"][alg]["evaluation"]:
+                    velocity.append((exp, alg, row))
+    if meta:
+        lines += [
+            f"Runs: {len(meta['seeds'])} seeds, {meta['generations']} generations of "
+            f"{meta['steps']} steps, backend `{meta['backend']}` on {meta['device']}.",
+            "",
+        ]
+    lines += ["## Final best reward per experiment", "", *table, ""]
+    lines += ["Figures: " + ", ".join(f"[{f}]({f}_{e}.png)" for e, f in FIGURES.items()), ""]
+    if velocity:
+        lines += [
+            "## One alternating policy, three speeds",
+            "",
+            "Best policy of each seed on each CPG set (mean over seeds and episodes).",
+            "",
+            "| experiment | algorithm | CPG set | noise | return | velocity m/s |",
+            "|---|---|---|---|---|---|",
+        ]
+        lines += [
+            f"| {e} | {a} | {r['cpg_set']} | {r['noise_sigma']:.2f} | "
+            f"{r['mean_return']:.0f} | {r['mean_velocity']:.2f} |"
+            for e, a, r in velocity
+        ]
+        lines.append("")
+    if sweep:
+        res = noise_sweep(runs)
+        io.write_json(out / "noise_sweep.json", res)
+        if res:
+            lines += [
+                "## Noise robustness",
+                "",
+                "Mean return over CPG sets, seeds and episodes under signal noise sigma.",
+                "",
+                "| policy | " + " | ".join(f"σ {s}" for s in SWEEP) + " |",
+                "|---|" + "---|" * len(SWEEP),
+            ]
+            lines += [
+                f"| {k} | " + " | ".join(f"{v[str(s)]:.0f}" for s in SWEEP) + " |"
+                for k, v in res.items()
+            ]
+            lines.append("")
+    if render and gait(runs, out):
+        lines += ["## Learned gait", "", "![gait](fig4_gait.png)", "", "[animation](gait.gif)", ""]
+    return io.write_text(out / "results.md", "\n".join(lines) + "\n")
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(
+        prog="python -m cpgjax.report",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    ap.add_argument("runs", type=Path, help="folder holding one run folder per experiment")
+    ap.add_argument("--out", type=Path, default=None, help="default: RUNS/report")
+    ap.add_argument("--no-sweep", action="store_true", help="skip the noise-robustness sweep")
+    ap.add_argument("--no-render", action="store_true", help="skip rendering the gait")
+    args = ap.parse_args(argv)
+    if not any((args.runs / e / "metrics.csv").exists() for e in FIGURES):
+        print(
+            f"cpgjax.report: error: no finished runs in {args.runs} (expected "
+            f"{', '.join(FIGURES)} subfolders)",
+            file=sys.stderr,
+        )
+        return 2
+    path = write(
+        args.runs,
+        args.out or args.runs / "report",
+        sweep=not args.no_sweep,
+        render=not args.no_render,
+    )
+    print(f"report: {path}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
