@@ -1,0 +1,29 @@
+"""The quickstart notebook runs top to bottom (small settings) and is stored without outputs."""
+
+import os
+from pathlib import Path
+
+import nbformat
+from nbclient import NotebookClient
+
+NB = Path(__file__).resolve().parents[1] / "notebooks" / "quickstart.ipynb"
+
+
+def test_stored_without_outputs():
+    nb = nbformat.read(NB, as_version=4)
+    for cell in nb.cells:
+        if cell.cell_type == "code":
+            assert cell.outputs == [] and cell.execution_count is None
+
+
+def test_quickstart_executes(monkeypatch, tmp_path):
+    monkeypatch.setenv("CPGJAX_NB_GENERATIONS", "3")
+    monkeypatch.setenv("CPGJAX_NB_STEPS", "40")
+    monkeypatch.setenv("MPLBACKEND", "Agg")
+    nb = nbformat.read(NB, as_version=4)
+    NotebookClient(
+        nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
+    ).execute()
+    text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
+    assert "Gymnasium return" in text and "cpgjax return" in text
+    assert os.environ["CPGJAX_NB_STEPS"] == "40"
