@@ -119,6 +119,29 @@ def build_parser() -> argparse.ArgumentParser:
         "--window", type=int, default=None, help="rolling-mean window of the curves (default: 20)"
     )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    p.add_argument(
+        "--devices",
+        type=int,
+        default=None,
+        help="local devices to shard the seeds over (default: all on mjx, 1 on mujoco)",
+    )
+    p.add_argument(
+        "--coordinator",
+        default=None,
+        help="multi-host: address:port of process 0 (or CPGJAX_COORDINATOR)",
+    )
+    p.add_argument(
+        "--num-processes",
+        type=int,
+        default=None,
+        help="multi-host: number of processes (or CPGJAX_NUM_PROCESSES)",
+    )
+    p.add_argument(
+        "--process-id",
+        type=int,
+        default=None,
+        help="multi-host: this process's index (or CPGJAX_PROCESS_ID)",
+    )
     return p
 
 
@@ -189,6 +212,9 @@ def _prepare_out(out: Path, resume: bool, force: bool) -> None:
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    from cpgjax import distributed
+
+    distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     if args.experiment != "all":
         return _run_one(args)
     from cpgjax import experiments, report
@@ -200,39 +226,45 @@ def _main(argv) -> int:
         sub.resume = args.resume and (sub.out / CONFIG_FILE).exists()  # not begun: start it
         _run_one(sub)
         print()
-    path = report.write(base, base / "report")
-    print(f"report:  {path}")
+    if distributed.is_main():
+        print(f"report:  {report.write(base, base / 'report')}")
     return 0
 
 
 def _run_one(args: argparse.Namespace) -> int:
-    opts = _options(args)
-    out: Path = opts["out"]
-    _prepare_out(out, args.resume, args.force)
-
     import jax
     import numpy as np
 
-    from cpgjax import evaluate, experiments, io, physics, plots, runner, trainer
+    from cpgjax import distributed, evaluate, experiments, io, physics, plots, runner, trainer
+
+    opts = _options(args)
+    out: Path = opts["out"]
+    main = distributed.is_main()
+    if main:
+        _prepare_out(out, args.resume, args.force)
+    distributed.barrier("prepared")
 
     exp = experiments.get(opts["experiment"])
     algs = list(experiments.ALGORITHMS) if opts["algorithm"] == "both" else [opts["algorithm"]]
     seeds = list(range(opts["seed"], opts["seed"] + opts["seeds"]))
     backend = physics.resolve_backend(opts["backend"])
     record = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}
-    io.write_json(out / CONFIG_FILE, record)
+    if main:
+        io.write_json(out / CONFIG_FILE, record)
+    devices = args.devices if args.devices is not None else (1 if backend == "mujoco" else None)
     configs = {
-        a: trainer.TrainConfig(exp.name, a, opts["generations"], opts["steps"], opts["backend"])
+        a: trainer.TrainConfig(exp.name, a, opts["generations"], opts["steps"], backend)
         for a in algs
     }
     g_total = next(iter(configs.values())).n_generations
     steps = next(iter(configs.values())).eval_config.steps
-    print(
-        f"cpgjax: {exp.name} ({exp.description}); {', '.join(algs)}; {len(seeds)} seed(s); "
-        f"{g_total} generations of {steps} steps; "
-        f"backend {backend} on {jax.devices()[0].device_kind}",
-        flush=True,
-    )
+    if main:
+        print(
+            f"cpgjax: {exp.name} ({exp.description}); {', '.join(algs)}; {len(seeds)} seed(s); "
+            f"{g_total} generations of {steps} steps; "
+            f"backend {backend} on {jax.devices()[0].device_kind}",
+            flush=True,
+        )
 
     results: dict[str, runner.RunResult] = {}
     t_start = time.perf_counter()
@@ -245,9 +277,13 @@ def _run_one(args: argparse.Namespace) -> int:
             chunk=opts["chunk"],
             checkpoint_every=opts["checkpoint_every"],
             progress=not args.quiet,
+            devices=devices,
         )
-        _write_metrics(out, exp.name, results)
+        if main:
+            _write_metrics(out, exp.name, results)
     train_seconds = time.perf_counter() - t_start
+    if not main:
+        return 0
 
     summary = {
         "experiment": exp.name,

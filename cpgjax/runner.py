@@ -21,6 +21,7 @@ from typing import Any
 import jax
 import numpy as np
 
+from cpgjax import distributed
 from cpgjax import trainer as trainer_lib
 
 log = logging.getLogger(__name__)
@@ -84,7 +85,13 @@ class _CtrlC:
 def _manager(directory: Path):
     import orbax.checkpoint as ocp
 
-    opts = ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False)
+    kw = {}
+    if jax.process_count() > 1:  # only process 0 saves; each process restores on its own
+        me = jax.process_index()
+        kw["multiprocessing_options"] = ocp.options.MultiprocessingOptions(
+            primary_host=me, active_processes={me}
+        )
+    opts = ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False, **kw)
     return ocp.CheckpointManager(directory.absolute(), options=opts)
 
 
@@ -108,8 +115,8 @@ def save_checkpoint(directory: Path, state, history: dict, meta: dict) -> None:
     mngr.close()
 
 
-def load_checkpoint(directory: Path, template, fp: dict) -> tuple[Any, dict, dict]:
-    """The latest checkpoint ``(state, history, meta)``.
+def load_checkpoint(directory: Path, abstract, fp: dict) -> tuple[Any, dict, dict]:
+    """The latest checkpoint ``(state, history, meta)``; ``abstract`` is the state's shapes.
 
     RunError if it is missing, unreadable, or was written for another configuration.
     """
@@ -131,7 +138,7 @@ def load_checkpoint(directory: Path, template, fp: dict) -> tuple[Any, dict, dic
         r = mngr.restore(
             step,
             args=ocp.args.Composite(
-                state=ocp.args.StandardRestore(jax.eval_shape(lambda: template)),
+                state=ocp.args.StandardRestore(abstract),
                 history=ocp.args.StandardRestore(),
             ),
         )
@@ -155,15 +162,21 @@ def run(
     progress: bool = True,
     label: str | None = None,
     stop_after: int | None = None,
+    devices: int | None = None,
 ) -> RunResult:
     """Train ``config`` for every seed, chunk by chunk, with checkpoints.
 
-    ``stop_after`` (generations) simulates an interruption: it checkpoints and raises
+    The seeds are split over this run's processes (:mod:`cpgjax.distributed`) and each
+    process's block over ``devices`` local devices (default: all).  ``stop_after``
+    (generations) simulates an interruption: it checkpoints and raises
     :class:`Interrupted` there (tests use it).
     """
     seeds = [int(s) for s in seeds]
     if chunk < 1:
         raise RunError(f"chunk={chunk} is out of range; allowed: >= 1")
+    block = distributed.local_block(len(seeds))
+    local = np.asarray(seeds[block])
+    devs = distributed.devices_for(len(local), devices)
     tr = trainer_lib.make_train(config)
     total = config.n_generations
     steps = config.eval_config.steps
@@ -171,27 +184,38 @@ def run(
     evals = tr.algorithm.evaluations_per_step
     init_evals = config.ea.pop_size if config.algorithm == "ea" else 0
 
-    state = tr.init(np.asarray(seeds))
+    state = tr.init(local)
     best = np.zeros((len(seeds), 0), np.float32)
     mean = np.zeros((len(seeds), 0), np.float32)
     wall = np.zeros((0,), np.float64)
     if resume:
-        state, hist, _ = load_checkpoint(checkpoint_dir, state, fp)
+        abstract = jax.eval_shape(tr.init, np.asarray(seeds))
+        state, hist, _ = load_checkpoint(checkpoint_dir, abstract, fp)
+        state = jax.tree_util.tree_map(lambda x: x[block], state)
         best, mean, wall = hist["best"], hist["mean"], hist["wall"]
         if best.shape[1] > total:
             raise RunError(
                 f"checkpoint in {checkpoint_dir} is at generation {best.shape[1]}, past the "
                 f"requested {total}; allowed: --generations >= {best.shape[1]}"
             )
+    state = distributed.shard_seeds(state, devs)
     done = best.shape[1]
     offset = float(wall[-1]) if len(wall) else 0.0
 
     def checkpoint():
         meta = {"generation": int(best.shape[1]), "fingerprint": fp}
         hist = {"best": best, "mean": mean, "wall": wall}
-        save_checkpoint(checkpoint_dir, state, hist, meta)
+        everything = distributed.gather(state)
+        if distributed.is_main():
+            save_checkpoint(checkpoint_dir, everything, hist, meta)
+        distributed.barrier(f"checkpoint-{meta['generation']}")
 
-    bar = _bar(total, done, label or f"{config.experiment}/{config.algorithm}", progress)
+    bar = _bar(
+        total,
+        done,
+        label or f"{config.experiment}/{config.algorithm}",
+        progress and distributed.is_main(),
+    )
     t0 = time.perf_counter()
     chunks = 0
     with _CtrlC() as ctrl_c:
@@ -201,7 +225,7 @@ def run(
                 n = min(n, max(stop_after - done, 1))
             t_start = time.perf_counter()
             state, m = tr.run_chunk(state, n)
-            m = trainer_lib.metrics_to_numpy(m)
+            m = distributed.gather(trainer_lib.metrics_to_numpy(m))
             t_end = time.perf_counter()
             best = np.concatenate([best, m["best"]], axis=1)
             mean = np.concatenate([mean, m["mean"]], axis=1)
@@ -223,7 +247,8 @@ def run(
                 raise Interrupted(f"stopped at generation {done} of {total}; checkpoint saved")
     bar.close()
     env_steps = (init_evals + evals * np.arange(1, total + 1)) * steps
-    return RunResult(config, seeds, best, mean, wall, env_steps, np.asarray(tr.best(state)), state)
+    best_params = distributed.gather(tr.best(state))
+    return RunResult(config, seeds, best, mean, wall, env_steps, best_params, state)
 
 
 def _bar(total: int, initial: int, desc: str, enabled: bool):

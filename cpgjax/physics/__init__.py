@@ -138,9 +138,7 @@ def episode_outcome(
         from cpgjax.physics import mujoco_c as impl
     else:
         from cpgjax.physics import mjx as impl
-    x_final = impl.final_x(actions, qpos0, qvel0, morph)
-    ctrl = jnp.sum(actions.astype(x_final.dtype) ** 2, axis=(-2, -1))
-    disp = x_final - qpos0[..., morph.x_index].astype(x_final.dtype)
+    disp, ctrl = impl.displacement_and_ctrl(actions, qpos0, qvel0, morph)
     ret = morph.forward_reward_weight * disp / morph.dt - morph.ctrl_cost_weight * ctrl
     return ret, disp
 

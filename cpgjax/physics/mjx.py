@@ -81,3 +81,10 @@ def final_x(actions: jax.Array, qpos0: jax.Array, qvel0: jax.Array, morph: Morph
         return jnp.where(finite, d.qpos[xi], jnp.nan)
 
     return jax.vmap(one)(actions, qpos0, qvel0)
+
+
+def displacement_and_ctrl(actions, qpos0, qvel0, morph: Morphology):
+    """``(forward displacement [B], sum of squared actions [B])``."""
+    x = final_x(actions, qpos0, qvel0, morph)
+    ctrl = jnp.sum(actions.astype(x.dtype) ** 2, axis=(-2, -1))
+    return x - qpos0[..., morph.x_index].astype(x.dtype), ctrl

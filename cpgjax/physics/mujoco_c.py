@@ -109,24 +109,29 @@ def simulator(morph: Morphology) -> Simulator:
         return _SIMULATORS[morph]
 
 
-def _host_final_x(morph: Morphology, dtype, actions, qpos0, qvel0) -> np.ndarray:
+def _host_terms(morph: Morphology, dtype, actions, qpos0, qvel0):
     actions = np.asarray(actions, np.float64)
     lead, (t, nu) = actions.shape[:-2], actions.shape[-2:]
     nq, nv = qpos0.shape[-1], qvel0.shape[-1]
+    qpos0 = np.asarray(qpos0, np.float64).reshape(-1, nq)
     x = simulator(morph).final_x(
-        actions.reshape(-1, t, nu),
-        np.asarray(qpos0, np.float64).reshape(-1, nq),
-        np.asarray(qvel0, np.float64).reshape(-1, nv),
+        actions.reshape(-1, t, nu), qpos0, np.asarray(qvel0, np.float64).reshape(-1, nv)
     )
-    return x.reshape(lead).astype(dtype)
+    disp = (x - qpos0[:, morph.x_index]).reshape(lead)
+    ctrl = np.sum(actions**2, axis=(-2, -1))
+    return disp.astype(dtype), ctrl.astype(dtype)
 
 
-def final_x(actions: jax.Array, qpos0: jax.Array, qvel0: jax.Array, morph: Morphology) -> jax.Array:
-    """Final x position ``[B]`` of each open-loop episode, from traced code."""
+def displacement_and_ctrl(actions, qpos0, qvel0, morph: Morphology):
+    """``(forward displacement [B], sum of squared actions [B])``, from traced code.
+
+    Both are computed on the host in float64, so the result depends only on the inputs,
+    not on how XLA fused or sharded the program around the call.
+    """
     dtype = jnp.result_type(float)
-    out = jax.ShapeDtypeStruct(actions.shape[:-2], dtype)
+    out = (jax.ShapeDtypeStruct(actions.shape[:-2], dtype),) * 2
 
     def callback(a, qp, qv):
-        return _host_final_x(morph, dtype, a, qp, qv)
+        return _host_terms(morph, dtype, a, qp, qv)
 
     return jax.pure_callback(callback, out, actions, qpos0, qvel0, vmap_method="broadcast_all")

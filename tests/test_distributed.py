@@ -1,0 +1,90 @@
+"""Sharded and multi-process runs against the single-device, single-process run.
+
+Each generation's numbers agree to float32 rounding (the partitioned program may round
+differently); evolution amplifies such differences over many generations, so the runs
+are compared over the first generations.
+"""
+
+import json
+import os
+import socket
+import subprocess
+import sys
+import textwrap
+
+import numpy as np
+
+ENV = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
+
+RUN = textwrap.dedent(
+    """
+    import json, sys
+    import numpy as np
+    from cpgjax import distributed, runner, trainer
+    args = json.loads(sys.argv[1])
+    if args.get("coordinator"):
+        distributed.initialize(args["coordinator"], args["n"], args["pid"])
+    out = {}
+    for alg in ("ea", "pibb"):
+        cfg = trainer.TrainConfig("alternating_noisy", alg, generations=2, steps=30,
+                                  backend="mujoco")
+        r = runner.run(cfg, [0, 1, 2, 3], __import__("pathlib").Path(args["dir"]) / alg,
+                       progress=False, devices=args["devices"], chunk=1)
+        out[alg] = {"best": r.best.tolist(), "params": r.best_params.tolist()}
+    if distributed.is_main():
+        print("RESULT" + json.dumps(out))
+    """
+)
+
+
+def _run(tmp_path, name, devices, **mh):
+    args = json.dumps({"dir": str(tmp_path / name), "devices": devices, **mh})
+    return subprocess.Popen(
+        [sys.executable, "-c", RUN, args],
+        env=ENV,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def _result(proc):
+    out, err = proc.communicate(timeout=600)
+    assert proc.returncode == 0, err[-3000:]
+    line = next(x for x in out.splitlines() if x.startswith("RESULT"))
+    return json.loads(line[6:])
+
+
+def _close(a, b):
+    for alg in ("ea", "pibb"):
+        np.testing.assert_allclose(
+            np.array(a[alg]["best"])[:, 0], np.array(b[alg]["best"])[:, 0], rtol=1e-4
+        )
+        np.testing.assert_allclose(
+            np.array(a[alg]["params"]), np.array(b[alg]["params"]), rtol=1e-3, atol=1e-3
+        )
+
+
+def test_sharded_over_four_devices_equals_one_device(tmp_path):
+    one = _result(_run(tmp_path, "one", 1))
+    four = _result(_run(tmp_path, "four", 4))
+    _close(one, four)
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_two_processes_on_localhost_equal_one(tmp_path):
+    single = _result(_run(tmp_path, "single", 1))
+    addr = f"127.0.0.1:{_free_port()}"
+    procs = [_run(tmp_path, "multi", 1, coordinator=addr, n=2, pid=i) for i in range(2)]
+    multi = _result(procs[0])
+    out, err = procs[1].communicate(timeout=600)
+    assert procs[1].returncode == 0, err[-3000:]
+    assert "RESULT" not in out  # only process 0 reports
+    _close(single, multi)
+    # process 0 wrote the checkpoint holding every seed
+    assert (tmp_path / "multi" / "ea").exists()
