@@ -23,11 +23,11 @@ import threading
 import time
 
 import jax
-import numpy as np
 import physics_throughput as pt
 import psutil
 import reference_sequential
 import vector_env
+from generations_per_second import time_chunk
 
 from cpgjax import trainer
 from cpgjax.physics import mujoco_c
@@ -61,16 +61,7 @@ class PeakRSS:
 
 def cpgjax_row(backend: str, gens: int, steps: int) -> dict:
     cfg = trainer.TrainConfig("alternating_noisy", "ea", steps=steps, backend=backend)
-    tr = trainer.make_train(cfg)
-    t0 = time.perf_counter()
-    state = tr.init(np.arange(1))
-    state, m = tr.run_chunk(state, gens)
-    jax.block_until_ready(m)
-    warm = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, m = tr.run_chunk(state, gens)
-    jax.block_until_ready(m)
-    dt = time.perf_counter() - t0
+    warm, dt = time_chunk(trainer.make_train(cfg), 1, gens)
     return {"gens_per_s": gens / dt, "steps_per_s": gens * 20 * steps / dt, "warmup": warm}
 
 

@@ -19,7 +19,7 @@ import matplotlib
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from generations_per_second import time_chunk  # noqa: E402
 
 from cpgjax import io, trainer  # noqa: E402
 from cpgjax.algorithms import ea  # noqa: E402
@@ -33,16 +33,7 @@ def measure(backend: str, pop: int, seeds: int, steps: int, gens: int) -> dict:
         backend=backend,
         ea=ea.EAConfig(pop_size=pop, n_children=pop),
     )
-    tr = trainer.make_train(cfg)
-    t0 = time.perf_counter()
-    state = tr.init(np.arange(seeds))
-    state, m = tr.run_chunk(state, gens)
-    jax.block_until_ready(m)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    state, m = tr.run_chunk(state, gens)
-    jax.block_until_ready(m)
-    dt = time.perf_counter() - t0
+    first, dt = time_chunk(trainer.make_train(cfg), seeds, gens)
     episodes = 2 * pop * seeds
     return dict(
         population=pop,
