@@ -136,7 +136,8 @@ def test_force_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
     assert (tmp_path / "precious.txt").read_text() == "keep me"
 
 
-def test_ctrl_c_checkpoints_and_resume_completes(tmp_path):
+@pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+def test_interrupt_then_resume_equals_uninterrupted(tmp_path, sig):
     out = tmp_path / "run"
     args = [
         "nominal",
@@ -171,16 +172,21 @@ def test_ctrl_c_checkpoints_and_resume_completes(tmp_path):
     deadline = time.time() + 240
     while not (out / "checkpoints" / "ea").exists() and time.time() < deadline:
         time.sleep(0.05)  # the first chunk is done: compiled and running
-    proc.send_signal(signal.SIGINT)
+    time.sleep(0.3)
+    proc.send_signal(sig)
     _, err = proc.communicate(timeout=240)
-    assert proc.returncode == 130, err[-2000:]
-    assert "--resume" in err and "Traceback" not in err
+    if sig == signal.SIGINT:  # Ctrl-C: a checkpoint, a one-line hint, exit code 130
+        assert proc.returncode == 130, err[-2000:]
+        assert "--resume" in err and "Traceback" not in err
+    else:  # kill -9: whatever the last checkpoint was
+        assert proc.returncode == -signal.SIGKILL
     assert (out / "checkpoints" / "ea").exists()
     assert not (out / "summary.json").exists()
     assert run.main([*args[:1], "--resume", "--quiet", "--out", str(out)]) == 0
     rows = read_csv(out / "metrics.csv")
     assert [int(r["generation"]) for r in rows] == list(range(1, 301))
-    # identical to an uninterrupted run
     ref = tmp_path / "ref"
     assert run.main([*args[:-1], str(ref)]) == 0
     assert [r["best"] for r in read_csv(ref / "metrics.csv")] == [r["best"] for r in rows]
+    ours, theirs = (np.load(d / "best_params_ea.npz")["theta"] for d in (out, ref))
+    np.testing.assert_array_equal(ours, theirs)
