@@ -1,7 +1,8 @@
 """Figures in the paper's form: reward curves (Figs. 5-7) and CPG signals (Figs. 2-3).
 
 Reward curves show the rolling mean of the best fitness per generation; with several
-seeds, the mean over seeds and a 95% confidence band (Student t over seeds).
+seeds, the mean over seeds and a band: the 95% confidence interval (Student t over seeds)
+from 5 seeds on, the min-max range over 2-4 seeds.
 """
 
 from __future__ import annotations
@@ -57,13 +58,20 @@ def t95(n: int) -> float:
 
 
 def mean_and_band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Mean over seeds (axis 0) and its 95% confidence band."""
+    """Mean over seeds (axis 0) and a band: the 95% CI from 5 seeds on, else min-max."""
     m = np.nanmean(curves, axis=0)
     n = curves.shape[0]
     if n < 2:
         return m, m, m
+    if n < 5:  # a t-interval over 2-4 seeds is too wide to read; show the range
+        return m, np.nanmin(curves, axis=0), np.nanmax(curves, axis=0)
     half = t95(n) * np.nanstd(curves, axis=0, ddof=1) / np.sqrt(n)
     return m, m - half, m + half
+
+
+def band_name(n: int) -> str:
+    """What :func:`mean_and_band`'s band is for ``n`` seeds."""
+    return "" if n < 2 else ("min-max over seeds" if n < 5 else "95% CI")
 
 
 def reward_curve(path, curves: dict[str, np.ndarray], title: str, window: int = 20):
@@ -74,7 +82,8 @@ def reward_curve(path, curves: dict[str, np.ndarray], title: str, window: int = 
         m, lo, hi = mean_and_band(rm)
         g = np.arange(1, m.shape[0] + 1)
         n = best.shape[0]
-        label = f"{LABELS.get(alg, alg)} ({n} seed{'s' if n > 1 else ''})"
+        band = f", band: {band_name(n)}" if n > 1 else ""
+        label = f"{LABELS.get(alg, alg)} ({n} seed{'s' if n > 1 else ''}{band})"
         ax.plot(g, m, color=COLOURS.get(alg), label=label)
         if n > 1:
             ax.fill_between(g, lo, hi, color=COLOURS.get(alg), alpha=0.25, linewidth=0)

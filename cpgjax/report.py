@@ -147,8 +147,9 @@ def write(runs: Path, out: Path, *, sweep: bool = True, render: bool = True) -> 
     lines = ["# cpgjax reproduction results", ""]
     meta = None
     table = [
-        "| experiment | algorithm | seeds | final best (rolling mean 20), mean ± 95% CI | paper |",
-        "|---|---|---|---|---|",
+        "| experiment | algorithm | seeds | final best (rolling mean 20), mean ± 95% CI "
+        "| per seed | paper |",
+        "|---|---|---|---|---|---|",
     ]
     velocity = []
     for exp, fig in FIGURES.items():
@@ -166,9 +167,10 @@ def write(runs: Path, out: Path, *, sweep: bool = True, render: bool = True) -> 
                 if len(final) > 1
                 else float("nan")
             )
+            per = ", ".join(f"{x:.0f}" for x in final)
             table.append(
                 f"| {exp} | {alg} | {len(final)} | {np.nanmean(final):.0f} ± {ci:.0f} "
-                f"| {PAPER.get((exp, alg), '')} |"
+                f"| {per} | {PAPER.get((exp, alg), '')} |"
             )
             if exp.startswith("alternating"):
                 for row in summary["algorithms"][alg]["evaluation"]:
