@@ -20,8 +20,8 @@ import jax
 import numpy as np
 import physics_throughput as pt
 
+from cpgjax import evaluate, trainer
 from cpgjax import halfcheetah as hc
-from cpgjax import trainer
 from cpgjax.physics import mujoco_c
 
 
@@ -38,14 +38,23 @@ def time_chunk(tr, seeds: int, gens: int) -> tuple[float, float]:
     return first, time.perf_counter() - t0
 
 
-def raw_rate(backend: str, batch: int, steps: int) -> float:
-    """Env steps/s of the bare physics on a batch of the same size."""
-    acts, qp, qv = pt.inputs(batch, steps)
-    if backend == "mujoco":
-        _, s = pt.time_call(pt.raw_rollout(acts, qp, qv), 2)
+def raw_rate(config: trainer.TrainConfig, batch: int) -> float:
+    """Env steps/s of the bare physics on a batch of the same size and kind of episode.
+
+    The episodes are the trainer's own: random-init controllers under the experiment's
+    CPG sets and noise (contact-heavy gaits cost the solver more than gentle ones).
+    """
+    ec = config.eval_config
+    thetas = jax.vmap(lambda k: evaluate.init_theta(k, ec))(
+        jax.random.split(jax.random.key(0), batch)
+    )
+    ep = jax.jit(lambda t, k: evaluate.episodes(ec, t, k))(thetas, jax.random.key(1))
+    steps = ec.steps
+    if config.backend == "mujoco":
+        _, s = pt.time_call(pt.raw_rollout(ep.actions, ep.qpos0, ep.qvel0), 2)
     else:
         f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
-        _, s = pt.time_call(functools.partial(f, acts, qp, qv), 2)
+        _, s = pt.time_call(functools.partial(f, ep.actions, ep.qpos0, ep.qvel0), 2)
     return batch * steps / s
 
 
@@ -75,7 +84,7 @@ def main(argv=None) -> list[dict]:
                 first, t = time_chunk(tr, seeds, args.gens)
                 batch = tr.algorithm.evaluations_per_step * seeds
                 rate = args.gens * batch * args.steps / t
-                raw = raw_rate(backend, batch, args.steps)
+                raw = raw_rate(cfg, batch)
                 row = dict(
                     algorithm=alg,
                     backend=backend,
