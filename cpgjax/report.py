@@ -91,10 +91,7 @@ def noise_sweep(runs: Path, levels=SWEEP, episodes: int = 5) -> dict:
             p = d / f"best_params_{alg}.npz"
             if not p.exists():
                 continue
-            import dataclasses
-
-            ec = experiments.get(exp_name).eval_config(alg, backend="auto")
-            ec = dataclasses.replace(ec, steps=_steps(d))
+            ec = experiments.get(exp_name).eval_config(alg, steps=_steps(d), backend="auto")
             rows = evaluate.assess(
                 ec,
                 jax.numpy.asarray(np.load(p)["theta"]),

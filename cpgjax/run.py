@@ -38,7 +38,6 @@ DEFAULTS = dict(
     window=20,
 )
 CONFIG_FILE = "config.json"
-OUTPUTS = ("metrics.csv", "reward_curve.png", "summary.json", CONFIG_FILE)
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -184,11 +184,12 @@ def run(
     evals = tr.algorithm.evaluations_per_step
     init_evals = config.ea.pop_size if config.algorithm == "ea" else 0
 
-    state = tr.init(local)
     best = np.zeros((len(seeds), 0), np.float32)
     mean = np.zeros((len(seeds), 0), np.float32)
     wall = np.zeros((0,), np.float64)
-    if resume:
+    if not resume:
+        state = tr.init(local)
+    else:
         abstract = jax.eval_shape(tr.init, np.asarray(seeds))
         state, hist, _ = load_checkpoint(checkpoint_dir, abstract, fp)
         state = jax.tree_util.tree_map(lambda x: x[block], state)
