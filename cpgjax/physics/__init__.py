@@ -22,8 +22,6 @@ import contextlib
 import dataclasses
 import functools
 import logging
-import os
-import tempfile
 
 import jax
 import jax.numpy as jnp
@@ -75,22 +73,18 @@ def _load_model(xml_path: str) -> mujoco.MjModel:
 
 @contextlib.contextmanager
 def captured_stderr():
-    """Capture what C code writes to file descriptor 2 (MuJoCo's compiler warnings)."""
+    """Route MuJoCo's warnings (e.g. the compiler's deprecation notes) to a list.
+
+    Without this MuJoCo prints them and appends them to ``MUJOCO_LOG.TXT`` in the
+    working directory.  Yields a function returning the captured messages.
+    """
     lines: list[str] = []
-    with tempfile.TemporaryFile(mode="w+b") as tmp:
-        try:
-            fd = os.dup(2)
-        except OSError:  # no stderr to capture
-            yield lambda: lines
-            return
-        os.dup2(tmp.fileno(), 2)
-        try:
-            yield lambda: lines
-        finally:
-            os.dup2(fd, 2)
-            os.close(fd)
-            tmp.seek(0)
-            lines.extend(x for x in tmp.read().decode(errors="replace").splitlines() if x.strip())
+    old = mujoco.get_mju_user_warning()
+    mujoco.set_mju_user_warning(lines.append)
+    try:
+        yield lambda: lines
+    finally:
+        mujoco.set_mju_user_warning(old)
 
 
 def resolve_backend(backend: str) -> str:
