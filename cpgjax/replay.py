@@ -79,7 +79,7 @@ def replay(
     )
     ours = float(hc.episode_return(ep.actions, ep.qpos0, ep.qvel0, backend="mujoco")[0])
 
-    with physics.captured_stderr():  # gymnasium compiles the same XML: same deprecation note
+    with physics.captured_warnings():  # gymnasium compiles the same XML: same deprecation note
         env = gym.make("HalfCheetah-v5")
     env.reset(seed=key)
     env.unwrapped.set_state(

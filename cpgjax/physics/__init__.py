@@ -64,7 +64,7 @@ class Morphology:
 
 @functools.cache
 def _load_model(xml_path: str) -> mujoco.MjModel:
-    with captured_stderr() as captured:
+    with captured_warnings() as captured:
         model = mujoco.MjModel.from_xml_path(xml_path)
     for line in captured():
         log.info("mujoco: %s", line)
@@ -72,7 +72,7 @@ def _load_model(xml_path: str) -> mujoco.MjModel:
 
 
 @contextlib.contextmanager
-def captured_stderr():
+def captured_warnings():
     """Route MuJoCo's warnings (e.g. the compiler's deprecation notes) to a list.
 
     Without this MuJoCo prints them and appends them to ``MUJOCO_LOG.TXT`` in the
