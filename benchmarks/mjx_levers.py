@@ -1,86 +1,143 @@
 """MJX speed levers and what each does to the physics.
 
-For each setting: env steps/s of ``episode_return`` on MJX at one batch size, and how far
-its returns are from MuJoCo C's on the same inputs (mean |difference| / mean |return|).
-``unroll`` and matmul precision keep the model's dynamics; fewer solver iterations
-change them (reported as such; the defaults stay the model's own).
+Each setting runs in its own process (XLA flags are read once, when the GPU backend
+starts) and reports: compile seconds, env steps/s of ``episode_return`` on MJX at
+``--batch`` x ``--steps``, and its error against MuJoCo C on the same inputs over a
+short horizon (``--check-steps``, before chaos amplifies round-off): mean |return
+difference| / mean |return|.  The float32 model defaults set the error floor; a lever
+that keeps the dynamics stays at that floor, one that changes them is reported as such
+and stays off by default (``cpgjax.physics.mjx.MJXOptions`` keeps the model's own).
 
-    python benchmarks/mjx_levers.py --batch 4096 --steps 1000        # on a GPU
+    python benchmarks/mjx_levers.py --batch 4096 --steps 200          # on a GPU
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
+import json
+import os
+import subprocess
+import sys
 import time
 
-import jax
-import numpy as np
-import physics_throughput as pt
+COMMAND_BUFFERS = (
+    "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
+)
 
-from cpgjax import halfcheetah as hc
-from cpgjax.physics import mjx as pmjx
-
+# name, MJXOptions fields, matmul precision, XLA flags, effect on the dynamics
 LEVERS = [
-    ("model defaults", pmjx.MJXOptions(), None, "same dynamics"),
-    ("unroll 4", pmjx.MJXOptions(unroll=4), None, "same dynamics"),
-    ("matmul precision highest", pmjx.MJXOptions(), "highest", "same dynamics"),
-    (
-        "matmul precision default (bf16 passes on GPU)",
-        pmjx.MJXOptions(),
-        "default",
-        "rounding only",
-    ),
+    ("model defaults (float32)", {}, None, "", "reference"),
+    ("unroll 4 (env-step scan)", {"unroll": 4}, None, "", "same dynamics"),
+    ("CUDA graphs for loops (XLA command buffers)", {}, None, COMMAND_BUFFERS, "same dynamics"),
+    ("matmul precision highest", {}, "highest", "", "same dynamics"),
     (
         "solver iterations 10, line search 10",
-        pmjx.MJXOptions(iterations=10, ls_iterations=10),
+        {"iterations": 10, "ls_iterations": 10},
         None,
+        "",
         "changes dynamics",
     ),
     (
         "solver iterations 4, line search 8",
-        pmjx.MJXOptions(iterations=4, ls_iterations=8),
+        {"iterations": 4, "ls_iterations": 8},
         None,
+        "",
+        "changes dynamics",
+    ),
+    (
+        "solver iterations 1, line search 4",
+        {"iterations": 1, "ls_iterations": 4},
+        None,
+        "",
         "changes dynamics",
     ),
 ]
+
+
+def one(index: int, batch: int, steps: int, check_steps: int) -> dict:
+    """Measure lever ``index`` in this process."""
+    import functools
+
+    import jax
+    import numpy as np
+    import physics_throughput as pt
+
+    from cpgjax import halfcheetah as hc
+    from cpgjax.physics import mjx as pmjx
+
+    name, opts, precision, _, effect = LEVERS[index]
+    pmjx.set_options(pmjx.MJXOptions(**opts))
+    if precision:
+        jax.config.update("jax_default_matmul_precision", precision)
+    f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
+    acts, qp, qv = pt.inputs(batch, steps)
+    first, best = pt.time_call(functools.partial(f, acts, qp, qv), 2)
+    acts, qp, qv = pt.inputs(min(batch, 256), check_steps)
+    ref = np.asarray(hc.episode_return(acts, qp, qv, backend="mujoco"), np.float64)
+    got = np.asarray(f(acts, qp, qv), np.float64)
+    err = float(np.nanmean(np.abs(got - ref)) / np.mean(np.abs(ref)))
+    return dict(
+        name=name,
+        compile=first - best,
+        rate=batch * steps / best,
+        err=err,
+        nan=int(np.isnan(got).sum()),
+        effect=effect,
+    )
 
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--steps", type=int, default=50)
+    ap.add_argument("--check-steps", type=int, default=50)
+    ap.add_argument("--only", type=int, default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
-    acts, qp, qv = pt.inputs(args.batch, args.steps)
-    ref = np.asarray(hc.episode_return(acts, qp, qv, backend="mujoco"), np.float64)
+    if args.only is not None:
+        print(json.dumps(one(args.only, args.batch, args.steps, args.check_steps)))
+        return
+    import jax
+
     print(
         f"# MJX levers on {jax.devices()[0].device_kind}, batch {args.batch}, T={args.steps}, "
-        f"{time.strftime('%Y-%m-%d')}"
+        f"error over {args.check_steps} steps vs MuJoCo C, {time.strftime('%Y-%m-%d')}"
     )
-    print("| setting | compile s | env steps/s | mean abs diff to C / mean abs return | effect |")
-    print("|---|---|---|---|---|")
-    for name, opts, precision, effect in LEVERS:
-        pmjx.set_options(opts)
-        ctx = jax.default_matmul_precision(precision) if precision else _null()
-        with ctx:
-            f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
-            first, best = pt.time_call(functools.partial(f, acts, qp, qv), 2)
-            r = np.asarray(f(acts, qp, qv), np.float64)
-        err = np.nanmean(np.abs(r - ref)) / np.mean(np.abs(ref))
+    print("| setting | compile s | env steps/s | vs defaults | rel. return error vs C | effect |")
+    print("|---|---|---|---|---|---|")
+    base = floor = None
+    for i, (name, _, _, flags, _) in enumerate(LEVERS):
+        env = dict(os.environ)
+        env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flags).strip()
+        cmd = [
+            sys.executable,
+            __file__,
+            "--only",
+            str(i),
+            "--batch",
+            str(args.batch),
+            "--steps",
+            str(args.steps),
+            "--check-steps",
+            str(args.check_steps),
+        ]
+        p = subprocess.run(cmd, env=env, capture_output=True, text=True)
+        if p.returncode != 0:
+            tail = (p.stderr.strip().splitlines() or ["?"])[-1][:120]
+            print(f"| {name} | failed: {tail} | | | | |", flush=True)
+            continue
+        r = json.loads(p.stdout.strip().splitlines()[-1])
+        if base is None:
+            base, floor = r["rate"], r["err"]
+            effect = "reference: float32 round-off floor"
+        elif r["err"] <= 1.5 * floor + 1e-7:
+            effect = "same dynamics (error at the floor)"
+        else:
+            effect = "changes dynamics: stays off"
         print(
-            f"| {name} | {first - best:.1f} | {args.batch * args.steps / best:,.0f} | "
-            f"{err:.4f} | {effect} |",
+            f"| {name} | {r['compile']:.1f} | {r['rate']:,.0f} | {r['rate'] / base:.2f}x | "
+            f"{r['err']:.2e}{' (' + str(r['nan']) + ' NaN)' if r['nan'] else ''} | {effect} |",
             flush=True,
         )
-    pmjx.set_options(pmjx.MJXOptions())
-
-
-class _null:
-    def __enter__(self):
-        return self
-
-    def __exit__(self, *exc):
-        return False
 
 
 if __name__ == "__main__":

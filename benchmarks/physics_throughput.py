@@ -48,6 +48,13 @@ def time_call(fn, repeats: int) -> tuple[float, float]:
     return first, best
 
 
+def peak_gb() -> str:
+    """Peak bytes the default device has held so far, in GB ('-' where not reported)."""
+    stats = jax.devices()[0].memory_stats() or {}
+    peak = stats.get("peak_bytes_in_use")
+    return f"{peak / 1e9:.2f}" if peak else "-"
+
+
 def raw_rollout(acts, qp, qv):
     """MuJoCo's rollout straight from NumPy on the same data (no JAX in the loop)."""
     sim = mujoco_c.simulator(hc.HALF_CHEETAH)
@@ -93,8 +100,11 @@ def main(argv=None) -> list[dict]:
         f"# {platform.node()} | JAX {jax.__version__} on {jax.devices()[0].device_kind} | "
         f"C threads {mujoco_c.num_threads()} | {time.strftime('%Y-%m-%d')}"
     )
-    print("| backend | batch | steps | compile s | run s | env steps/s | vs raw rollout |")
-    print("|---|---|---|---|---|---|---|")
+    print(
+        "| backend | batch | steps | compile s | run s | env steps/s | vs raw rollout "
+        "| us per env step of the batch | peak device memory GB |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
     rows = []
     for batch in args.batch:
         raw_rate = None
@@ -131,9 +141,13 @@ def main(argv=None) -> list[dict]:
             if on_cpu and batch > args.mjx_max_batch_on_cpu:
                 continue
             steps = args.mjx_steps_on_cpu if on_cpu else args.steps
-            acts, qp, qv = inputs(batch, steps)
-            f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
-            first, best = time_call(functools.partial(f, acts, qp, qv), args.repeats)
+            try:
+                acts, qp, qv = inputs(batch, steps)
+                f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
+                first, best = time_call(functools.partial(f, acts, qp, qv), args.repeats)
+            except Exception as e:  # out of device memory: the largest batch is found
+                print(f"| mjx | {batch} | {steps} | failed: {str(e).splitlines()[0][:100]} |")
+                break
             rate = batch * steps / best
             rows.append(
                 dict(
@@ -152,7 +166,8 @@ def main(argv=None) -> list[dict]:
             r["printed"] = True
             print(
                 f"| {r['backend']} | {r['batch']} | {r['steps']} | {r['compile']:.1f} | "
-                f"{r['run']:.3f} | {r['rate']:,.0f} | {r['ratio']:.2f} |",
+                f"{r['run']:.3f} | {r['rate']:,.0f} | {r['ratio']:.2f} | "
+                f"{1e6 * r['run'] / r['steps']:.1f} | {peak_gb()} |",
                 flush=True,
             )
     return rows
