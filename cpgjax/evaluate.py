@@ -113,15 +113,19 @@ def episodes(
     return Episodes(acts, qpos0, qvel0, set_index)
 
 
+def simulate(config: EvalConfig, ep: Episodes) -> Outcome:
+    """Run a batch of episodes (of any configs sharing ``config``'s physics) in one call."""
+    ret, disp = physics.episode_outcome(
+        ep.actions, ep.qpos0, ep.qvel0, morph=config.morph, backend=config.backend
+    )
+    return Outcome(ret, disp / (ep.actions.shape[-2] * config.morph.dt), ep.set_index)
+
+
 def rollout(
     config: EvalConfig, theta: jax.Array, key: jax.Array, set_index: jax.Array | None = None
 ) -> Outcome:
     """Simulate ``theta[N, D]``: one episode each (see :func:`episodes`)."""
-    ep = episodes(config, theta, key, set_index)
-    ret, disp = physics.episode_outcome(
-        ep.actions, ep.qpos0, ep.qvel0, morph=config.morph, backend=config.backend
-    )
-    return Outcome(ret, disp / (config.steps * config.morph.dt), ep.set_index)
+    return simulate(config, episodes(config, theta, key, set_index))
 
 
 def fitness(config: EvalConfig, theta: jax.Array, key: jax.Array) -> jax.Array:

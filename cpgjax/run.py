@@ -8,10 +8,13 @@ the output folder:
 - ``reward_curve.png``: rolling mean of the best per generation, mean over seeds, 95% band
 - ``best_params_<algorithm>.npz``: the best parameters per seed (flat and as weights/centres)
 - ``summary.json``: configuration, final rewards, the per-set evaluation table
-- ``checkpoints/<algorithm>/``: orbax checkpoints (``--resume`` continues from the latest)
+- ``checkpoints/``: orbax checkpoints (``--resume`` continues from the latest)
 
-``python -m cpgjax.run all`` runs every experiment into ``--out/<experiment>`` (default
-``runs/``) and then writes the report (:mod:`cpgjax.report`) to ``--out/report``.
+Both algorithms train together: each generation simulates both populations in one
+batched physics call.  ``python -m cpgjax.run all`` trains every experiment and
+algorithm together the same way (the whole paper grid as one program; on a GPU one
+wide MJX batch), writes each experiment into ``--out/<experiment>`` (default ``runs/``)
+and then the report (:mod:`cpgjax.report`) to ``--out/report``.
 
 Bad input prints one line and exits with code 2; Ctrl-C saves a checkpoint and exits 130.
 """
@@ -152,8 +155,9 @@ def _options(args: argparse.Namespace) -> dict:
     """Resolved options: command line, else the resumed run's, else the defaults."""
     from cpgjax import experiments, physics
 
-    experiments.get(args.experiment)
-    out = args.out or Path("runs") / args.experiment
+    if args.experiment != "all":
+        experiments.get(args.experiment)
+    out = args.out or Path("runs") / ("" if args.experiment == "all" else args.experiment)
     given = {k: getattr(args, k) for k in DEFAULTS if getattr(args, k) is not None}
     saved = {}
     if args.resume:
@@ -211,30 +215,26 @@ def _prepare_out(out: Path, resume: bool, force: bool) -> None:
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    from cpgjax import distributed
+    from cpgjax import distributed, experiments, report
 
     distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     if args.experiment != "all":
-        return _run_one(args)
-    from cpgjax import experiments, report
-
-    base = args.out or Path("runs")
-    for name in experiments.EXPERIMENTS:
-        sub = argparse.Namespace(**vars(args))
-        sub.experiment, sub.out = name, base / name
-        sub.resume = args.resume and (sub.out / CONFIG_FILE).exists()  # not begun: start it
-        _run_one(sub)
-        print()
+        return _run(args, [args.experiment])
+    out = _run(args, list(experiments.EXPERIMENTS))
     if distributed.is_main():
-        print(f"report:  {report.write(base, base / 'report')}")
+        print(f"report:  {report.write(out, out / 'report')}")
     return 0
 
 
-def _run_one(args: argparse.Namespace) -> int:
-    import jax
-    import numpy as np
+def _run(args: argparse.Namespace, names: list[str]):
+    """Train every algorithm of every named experiment together, then write their outputs.
 
-    from cpgjax import distributed, evaluate, experiments, io, physics, plots, runner, trainer
+    One experiment writes into ``--out``; several (``all``) into ``--out/<experiment>``,
+    with the group's config and checkpoints in ``--out``.  Returns 0 or the folder.
+    """
+    import jax
+
+    from cpgjax import distributed, experiments, io, physics, runner, trainer
 
     opts = _options(args)
     out: Path = opts["out"]
@@ -243,7 +243,6 @@ def _run_one(args: argparse.Namespace) -> int:
         _prepare_out(out, args.resume, args.force)
     distributed.barrier("prepared")
 
-    exp = experiments.get(opts["experiment"])
     algs = list(experiments.ALGORITHMS) if opts["algorithm"] == "both" else [opts["algorithm"]]
     seeds = list(range(opts["seed"], opts["seed"] + opts["seeds"]))
     backend = physics.resolve_backend(opts["backend"])
@@ -251,59 +250,81 @@ def _run_one(args: argparse.Namespace) -> int:
     if main:
         io.write_json(out / CONFIG_FILE, record)
     devices = args.devices if args.devices is not None else (1 if backend == "mujoco" else None)
-    configs = {
-        a: trainer.TrainConfig(exp.name, a, opts["generations"], opts["steps"], backend)
+    configs = [
+        trainer.TrainConfig(name, a, opts["generations"], opts["steps"], backend)
+        for name in names
         for a in algs
-    }
-    g_total = next(iter(configs.values())).n_generations
-    steps = next(iter(configs.values())).eval_config.steps
+    ]
+    g_total, steps = configs[0].n_generations, configs[0].eval_config.steps
     if main:
+        what = (
+            f"{names[0]} ({experiments.get(names[0]).description})"
+            if len(names) == 1
+            else f"{len(names)} experiments"
+        )
         print(
-            f"cpgjax: {exp.name} ({exp.description}); {', '.join(algs)}; {len(seeds)} seed(s); "
+            f"cpgjax: {what}; {', '.join(algs)}; {len(seeds)} seed(s); "
             f"{g_total} generations of {steps} steps; "
-            f"backend {backend} on {jax.devices()[0].device_kind}",
+            f"backend {backend} on {jax.devices()[0].device_kind}; "
+            f"{len(configs)} run(s) trained together",
             flush=True,
         )
-
-    results: dict[str, runner.RunResult] = {}
     t_start = time.perf_counter()
-    for a in algs:
-        results[a] = runner.run(
-            configs[a],
-            seeds,
-            out / "checkpoints" / a,
-            resume=args.resume and (out / "checkpoints" / a).exists(),
-            chunk=opts["chunk"],
-            checkpoint_every=opts["checkpoint_every"],
-            progress=not args.quiet,
-            devices=devices,
-        )
-        if main:
-            _write_metrics(out, exp.name, results)
+    results = runner.run_group(
+        configs,
+        seeds,
+        out / "checkpoints",
+        resume=args.resume and (out / "checkpoints").exists(),
+        chunk=opts["chunk"],
+        checkpoint_every=opts["checkpoint_every"],
+        progress=not args.quiet,
+        devices=devices,
+    )
     train_seconds = time.perf_counter() - t_start
     if not main:
         return 0
+    print(f"trained in {train_seconds:.1f} s", flush=True)
+    for name in names:
+        sub = out if len(names) == 1 else out / name
+        mine = {r.config.algorithm: r for r in results if r.config.experiment == name}
+        _write_outputs(sub, name, mine, dict(record, experiment=name), opts, train_seconds)
+    return 0 if len(names) == 1 else out
 
+
+def _write_outputs(
+    out: Path, name: str, results: dict, record: dict, opts: dict, train_seconds: float
+) -> None:
+    """An experiment's folder: config, metrics, evaluation, parameters, curve, summary."""
+    import jax
+    import numpy as np
+
+    from cpgjax import evaluate, experiments, io, plots
+
+    exp = experiments.get(name)
+    out.mkdir(parents=True, exist_ok=True)
+    io.write_json(out / CONFIG_FILE, record)
+    _write_metrics(out, name, results)
+    first = next(iter(results.values()))
     summary = {
-        "experiment": exp.name,
+        "experiment": name,
         "description": exp.description,
-        "backend": backend,
+        "backend": first.config.eval_config.backend,
         "device": jax.devices()[0].device_kind,
-        "seeds": seeds,
-        "generations": g_total,
-        "steps": steps,
+        "seeds": first.seeds,
+        "generations": first.config.n_generations,
+        "steps": first.config.eval_config.steps,
         "train_seconds_this_session": train_seconds,
         "algorithms": {},
     }
     table = []
     for a, r in results.items():
-        ec = configs[a].eval_config
+        ec = r.config.eval_config
         thetas = jax.numpy.asarray(r.best_params)
         rows = evaluate.assess(
             ec, thetas, jax.random.key(10_000 + opts["seed"]), episodes=opts["eval_episodes"]
         )
         un = jax.vmap(lambda t, ec=ec: evaluate.unravel(ec, t))(thetas)
-        arrays = {"theta": r.best_params, "seeds": np.asarray(seeds), "weights": un.weights}
+        arrays = {"theta": r.best_params, "seeds": np.asarray(r.seeds), "weights": un.weights}
         if un.centres is not None:
             arrays["centres"] = un.centres
         io.write_npz(out / f"best_params_{a}.npz", **arrays)
@@ -324,12 +345,13 @@ def _run_one(args: argparse.Namespace) -> int:
     curve = plots.reward_curve(
         out / "reward_curve.png",
         {a: r.best for a, r in results.items()},
-        f"{exp.name}: {exp.description}",
+        f"{name}: {exp.description}",
         window=opts["window"],
     )
     io.write_json(out / "summary.json", summary)
 
     print()
+    print(f"== {name}")
     print(f"{'algorithm':9} {'CPG set':8} {'noise':>5} {'return':>9} {'velocity m/s':>13}")
     for a, row in table:
         print(
@@ -341,12 +363,11 @@ def _run_one(args: argparse.Namespace) -> int:
         f = s["final_best_rolling_mean"]
         print(
             f"{a}: final best (rolling mean {opts['window']}) {f['mean']:.1f} ± {f['ci95']:.1f} "
-            f"(95% CI over {len(seeds)} seeds)"
+            f"(95% CI over {len(first.seeds)} seeds)"
         )
     print(f"figure:  {curve}")
     print(f"metrics: {out / 'metrics.csv'}")
     print(f"summary: {out / 'summary.json'}")
-    return 0
 
 
 def _ci(x) -> float:

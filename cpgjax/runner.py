@@ -151,8 +151,13 @@ def load_checkpoint(directory: Path, abstract, fp: dict) -> tuple[Any, dict, dic
     return r["state"], {k: np.asarray(v) for k, v in r["history"].items()}, dict(meta)
 
 
-def run(
-    config: trainer_lib.TrainConfig,
+def run(config: trainer_lib.TrainConfig, seeds, checkpoint_dir: Path, **kw) -> RunResult:
+    """Train ``config`` for every seed, chunk by chunk, with checkpoints (see :func:`run_group`)."""
+    return run_group([config], seeds, checkpoint_dir, **kw)[0]
+
+
+def run_group(
+    configs,
     seeds,
     checkpoint_dir: Path,
     *,
@@ -163,29 +168,31 @@ def run(
     label: str | None = None,
     stop_after: int | None = None,
     devices: int | None = None,
-) -> RunResult:
-    """Train ``config`` for every seed, chunk by chunk, with checkpoints.
+) -> list[RunResult]:
+    """Train several configurations together (:func:`cpgjax.trainer.make_group`).
 
-    The seeds are split over this run's processes (:mod:`cpgjax.distributed`) and each
-    process's block over ``devices`` local devices (default: all).  ``stop_after``
-    (generations) simulates an interruption: it checkpoints and raises
-    :class:`Interrupted` there (tests use it).
+    One checkpoint folder holds the whole group.  The seeds are split over this run's
+    processes (:mod:`cpgjax.distributed`) and each process's block over ``devices``
+    local devices (default: all).  ``stop_after`` (generations) simulates an
+    interruption: it checkpoints and raises :class:`Interrupted` there (tests use it).
+    Returns one :class:`RunResult` per configuration, in order.
     """
     seeds = [int(s) for s in seeds]
     if chunk < 1:
         raise RunError(f"chunk={chunk} is out of range; allowed: >= 1")
+    configs = trainer_lib.check_group(configs)
     block = distributed.local_block(len(seeds))
     local = np.asarray(seeds[block])
     devs = distributed.devices_for(len(local), devices)
-    tr = trainer_lib.make_train(config)
-    total = config.n_generations
-    steps = config.eval_config.steps
-    fp = fingerprint(config, seeds)
-    evals = tr.algorithm.evaluations_per_step
-    init_evals = config.ea.pop_size if config.algorithm == "ea" else 0
+    tr = trainer_lib.make_group(configs)
+    total = configs[0].n_generations
+    steps = configs[0].eval_config.steps
+    fp = {"members": [fingerprint(c, seeds) for c in configs]}
+    evals = [a.evaluations_per_step for a in tr.algorithms]
+    n_members = len(configs)
 
-    best = np.zeros((len(seeds), 0), np.float32)
-    mean = np.zeros((len(seeds), 0), np.float32)
+    best = np.zeros((n_members, len(seeds), 0), np.float32)
+    mean = np.zeros((n_members, len(seeds), 0), np.float32)
     wall = np.zeros((0,), np.float64)
     if not resume:
         state = tr.init(local)
@@ -194,29 +201,27 @@ def run(
         state, hist, _ = load_checkpoint(checkpoint_dir, abstract, fp)
         state = jax.tree_util.tree_map(lambda x: x[block], state)
         best, mean, wall = hist["best"], hist["mean"], hist["wall"]
-        if best.shape[1] > total:
+        if best.shape[-1] > total:
             raise RunError(
-                f"checkpoint in {checkpoint_dir} is at generation {best.shape[1]}, past the "
-                f"requested {total}; allowed: --generations >= {best.shape[1]}"
+                f"checkpoint in {checkpoint_dir} is at generation {best.shape[-1]}, past the "
+                f"requested {total}; allowed: --generations >= {best.shape[-1]}"
             )
     state = distributed.shard_seeds(state, devs)
-    done = best.shape[1]
+    done = best.shape[-1]
     offset = float(wall[-1]) if len(wall) else 0.0
 
     def checkpoint():
-        meta = {"generation": int(best.shape[1]), "fingerprint": fp}
+        meta = {"generation": int(best.shape[-1]), "fingerprint": fp}
         hist = {"best": best, "mean": mean, "wall": wall}
         everything = distributed.gather(state)
         if distributed.is_main():
             save_checkpoint(checkpoint_dir, everything, hist, meta)
         distributed.barrier(f"checkpoint-{meta['generation']}")
 
-    bar = _bar(
-        total,
-        done,
-        label or f"{config.experiment}/{config.algorithm}",
-        progress and distributed.is_main(),
-    )
+    if label is None:
+        label = ", ".join(f"{c.experiment}/{c.algorithm}" for c in configs)
+        label = label if n_members <= 2 else f"{n_members} runs"
+    bar = _bar(total, done, label, progress and distributed.is_main())
     t0 = time.perf_counter()
     chunks = 0
     with _CtrlC() as ctrl_c:
@@ -225,20 +230,23 @@ def run(
             if stop_after is not None:
                 n = min(n, max(stop_after - done, 1))
             t_start = time.perf_counter()
-            state, m = tr.run_chunk(state, n)
-            m = distributed.gather(trainer_lib.metrics_to_numpy(m))
+            state, ms = tr.run_chunk(state, n)
+            ms = [distributed.gather(trainer_lib.metrics_to_numpy(m)) for m in ms]
             t_end = time.perf_counter()
-            best = np.concatenate([best, m["best"]], axis=1)
-            mean = np.concatenate([mean, m["mean"]], axis=1)
+            best = np.concatenate([best, np.stack([m["best"] for m in ms])], axis=-1)
+            mean = np.concatenate([mean, np.stack([m["mean"] for m in ms])], axis=-1)
             per = np.linspace(t_start, t_end, n + 1)[1:] - t0 + offset
             wall = np.concatenate([wall, per])
             done += n
             chunks += 1
-            rate = n * evals * steps * len(seeds) / max(t_end - t_start, 1e-9)
+            rate = n * sum(evals) * steps * len(seeds) / max(t_end - t_start, 1e-9)
             bar.update(n)
             bar.set_postfix_str(
-                f"best {np.nanmax(m['best'][:, -1]):.1f} mean {np.nanmean(m['mean'][:, -1]):.1f} "
-                f"{rate:,.0f} steps/s"
+                " ".join(
+                    f"{c.algorithm} {np.nanmax(m['best'][:, -1]):.0f}"
+                    for c, m in zip(configs, ms, strict=True)
+                )[:60]
+                + f" | {rate:,.0f} steps/s"
             )
             if done >= total or chunks % checkpoint_every == 0:
                 checkpoint()
@@ -247,9 +255,15 @@ def run(
                 bar.close()
                 raise Interrupted(f"stopped at generation {done} of {total}; checkpoint saved")
     bar.close()
-    env_steps = (init_evals + evals * np.arange(1, total + 1)) * steps
     best_params = distributed.gather(tr.best(state))
-    return RunResult(config, seeds, best, mean, wall, env_steps, best_params, state)
+    results = []
+    for i, c in enumerate(configs):
+        init_evals = c.ea.pop_size if c.algorithm == "ea" else 0
+        env_steps = (init_evals + evals[i] * np.arange(1, total + 1)) * steps
+        results.append(
+            RunResult(c, seeds, best[i], mean[i], wall, env_steps, best_params[i], state[i])
+        )
+    return results
 
 
 def _bar(total: int, initial: int, desc: str, enabled: bool):

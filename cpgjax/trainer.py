@@ -7,6 +7,9 @@
   in one compiled call (the chunked runner in :mod:`cpgjax.runner` loops over these);
 - ``train(seeds)`` -> ``(state, metrics)``: the whole run in one call (notebooks).
 
+``make_group(configs)`` trains several configurations together, with one physics call
+per generation for all of them (:class:`Group`).
+
 Randomness is a function of ``(seed, generation)`` only, so a run split into chunks
 (or interrupted and resumed) computes exactly what one uninterrupted call computes.
 """
@@ -84,6 +87,11 @@ def _raw_key(seed) -> jax.Array:
     return jax.random.key_data(jax.random.key(seed))
 
 
+def _generation_key(state: TrainState) -> jax.Array:
+    key = jax.random.wrap_key_data(state.key)
+    return jax.random.fold_in(jax.random.fold_in(key, 1), state.generation)
+
+
 class Trainer(NamedTuple):
     """Jitted entry points of one training configuration."""
 
@@ -95,35 +103,117 @@ class Trainer(NamedTuple):
     best: Any  # TrainState -> [S, D] best parameters per seed
 
 
-def make_train(config: TrainConfig) -> Trainer:
-    """Build the jitted, seed-vmapped trainer for ``config``."""
-    alg = build_algorithm(config)
+class Group(NamedTuple):
+    """Jitted entry points of several configurations trained together.
 
-    def init_one(raw_key: jax.Array) -> TrainState:
-        key = jax.random.wrap_key_data(raw_key)
-        return TrainState(alg.init(jax.random.fold_in(key, 0)), raw_key, jnp.int32(0))
+    Every function takes and returns one entry per member, in the order of ``configs``.
+    """
 
-    def step_one(state: TrainState, _) -> tuple[TrainState, Metrics]:
-        key = jax.random.fold_in(
-            jax.random.fold_in(jax.random.wrap_key_data(state.key), 1), state.generation
+    configs: tuple[TrainConfig, ...]
+    algorithms: tuple[Algorithm, ...]
+    init: Any  # (seeds [S] int) -> tuple of TrainState
+    run_chunk: Any  # (states, n static) -> (states, tuple of Metrics [S, n])
+    train: Any  # (seeds [S] int) -> (states, tuple of Metrics [S, G])
+    best: Any  # states -> tuple of [S, D]
+
+
+def check_group(configs) -> tuple[TrainConfig, ...]:
+    """``configs`` as a tuple, if they can share one physics call per generation."""
+    configs = tuple(configs)
+    resolve = evaluate.physics.resolve_backend
+    if not configs:
+        raise ValueError("a training group needs at least one configuration")
+    first = configs[0]
+    for c in configs[1:]:
+        for what, a, b in [
+            ("generations", c.n_generations, first.n_generations),
+            ("steps", c.eval_config.steps, first.eval_config.steps),
+            ("backend", resolve(c.backend), resolve(first.backend)),
+        ]:
+            if a != b:
+                raise ValueError(
+                    f"{what}={a!r} of {c.experiment}/{c.algorithm} differs from {b!r}; "
+                    "allowed: one value for every member of a group"
+                )
+    return configs
+
+
+def _group_functions(configs: tuple[TrainConfig, ...]):
+    """Unjitted per-seed ``init``, ``chunk`` and ``best`` of a group, and its algorithms.
+
+    Each generation every member asks for its candidates, all members' episodes run in
+    one batched physics call, and each member is told its own returns: exactly what
+    each member's ``step`` computes alone, with one simulation instead of several.
+    """
+    algs = tuple(build_algorithm(c) for c in configs)
+    ecs = tuple(c.eval_config for c in configs)
+
+    def init_one(raw_key: jax.Array):
+        key = jax.random.fold_in(jax.random.wrap_key_data(raw_key), 0)
+        return tuple(TrainState(a.init(key), raw_key, jnp.int32(0)) for a in algs)
+
+    def step_all(states, _):
+        asks = [a.ask(s.alg, _generation_key(s)) for a, s in zip(algs, states, strict=True)]
+        eps = [evaluate.episodes(ec, q.candidates, q.key) for ec, q in zip(ecs, asks, strict=True)]
+        batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *eps)
+        ret = evaluate.simulate(ecs[0], batch).ret
+        sizes = np.cumsum([q.candidates.shape[0] for q in asks])[:-1]
+        rets = jnp.split(ret, sizes)
+        out = [a.tell(s.alg, q, f) for a, s, q, f in zip(algs, states, asks, rets, strict=True)]
+        new = tuple(
+            TrainState(o[0], s.key, s.generation + 1) for o, s in zip(out, states, strict=True)
         )
-        alg_state, metrics = alg.step(state.alg, key)
-        return TrainState(alg_state, state.key, state.generation + 1), metrics
+        return new, tuple(o[1] for o in out)
 
-    def chunk_one(state: TrainState, n: int):
-        return jax.lax.scan(step_one, state, None, length=n)
+    def chunk_one(states, n: int):
+        return jax.lax.scan(step_all, states, None, length=n)
 
-    @jax.jit
+    def best_one(states):
+        return tuple(a.best(s.alg) for a, s in zip(algs, states, strict=True))
+
+    return algs, init_one, chunk_one, best_one
+
+
+def _init_seeds(init_one):
     def init(seeds):
-        keys = jax.vmap(_raw_key)(jnp.asarray(seeds, jnp.uint32))
-        return jax.vmap(init_one)(keys)
+        return jax.vmap(init_one)(jax.vmap(_raw_key)(jnp.asarray(seeds, jnp.uint32)))
 
+    return init
+
+
+def make_group(configs) -> Group:
+    """Build the jitted, seed-vmapped trainer of several configurations trained together.
+
+    The members must share generations, episode length and backend; their seeds are the
+    same.  On an accelerator this turns the members' sequential physics into one wider
+    batch (the whole paper grid runs as one program); results equal separate runs.
+    """
+    configs = check_group(configs)
+    algs, init_one, chunk_one, best_one = _group_functions(configs)
+    init = jax.jit(_init_seeds(init_one))
     run_chunk = jax.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
+
+    def train(seeds):
+        return run_chunk(init(seeds), configs[0].n_generations)
+
+    return Group(configs, algs, init, run_chunk, train, jax.jit(jax.vmap(best_one)))
+
+
+def make_train(config: TrainConfig) -> Trainer:
+    """Build the jitted, seed-vmapped trainer for ``config`` (a group of one)."""
+    (alg,), init_one, chunk_one, best_one = _group_functions((config,))
+    init = jax.jit(_init_seeds(lambda k: init_one(k)[0]))
+
+    def chunk_single(state, n: int):
+        states, metrics = chunk_one((state,), n)
+        return states[0], metrics[0]
+
+    run_chunk = jax.jit(jax.vmap(chunk_single, in_axes=(0, None)), static_argnums=1)
 
     def train(seeds):
         return run_chunk(init(seeds), config.n_generations)
 
-    best = jax.jit(jax.vmap(lambda s: alg.best(s.alg)))
+    best = jax.jit(jax.vmap(lambda s: best_one((s,))[0]))
     return Trainer(config, alg, init, run_chunk, train, best)
 
 

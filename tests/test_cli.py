@@ -170,7 +170,7 @@ def test_interrupt_then_resume_equals_uninterrupted(tmp_path, sig):
         text=True,
     )
     deadline = time.time() + 240
-    while not (out / "checkpoints" / "ea").exists() and time.time() < deadline:
+    while not (out / "checkpoints").exists() and time.time() < deadline:
         time.sleep(0.05)  # the first chunk is done: compiled and running
     time.sleep(0.3)
     proc.send_signal(sig)
@@ -180,7 +180,7 @@ def test_interrupt_then_resume_equals_uninterrupted(tmp_path, sig):
         assert "--resume" in err and "Traceback" not in err
     else:  # kill -9: whatever the last checkpoint was
         assert proc.returncode == -signal.SIGKILL
-    assert (out / "checkpoints" / "ea").exists()
+    assert (out / "checkpoints").exists()
     assert not (out / "summary.json").exists()
     assert run.main([*args[:1], "--resume", "--quiet", "--out", str(out)]) == 0
     rows = read_csv(out / "metrics.csv")

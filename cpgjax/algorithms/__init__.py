@@ -5,6 +5,10 @@ function ``fitness(theta[N, D], key) -> [N]`` (higher is better) and returns an
 :class:`Algorithm`: ``init(key) -> state`` and ``step(state, key) -> (state, metrics)``.
 ``step`` is jittable, makes exactly one batched fitness call, and works under ``vmap``
 (over seeds) and ``lax.scan`` (over generations).
+
+``step`` is ``tell(state, q, fitness(q.candidates, q.key))`` with ``q = ask(state, key)``:
+the two halves let a caller evaluate several algorithms' candidates in one physics
+call (:func:`cpgjax.trainer.make_group`) and get exactly what ``step`` computes.
 """
 
 from __future__ import annotations
@@ -26,14 +30,29 @@ class Metrics(NamedTuple):
     evaluations: jax.Array  # [] episodes simulated this generation
 
 
+class Ask(NamedTuple):
+    """What one step asks to have evaluated."""
+
+    candidates: jax.Array  # [N, D] parameters to evaluate
+    key: jax.Array  # the key of their evaluation
+    aux: Any = None  # what ``tell`` needs besides the fitness (the algorithm's own)
+
+
 class Algorithm(NamedTuple):
     """A pure optimiser: ``init(key) -> state``, ``step(state, key) -> (state, Metrics)``."""
 
     name: str
     init: Callable[[jax.Array], Any]
-    step: Callable[[Any, jax.Array], tuple[Any, Metrics]]
+    ask: Callable[[Any, jax.Array], Ask]
+    tell: Callable[[Any, Ask, jax.Array], tuple[Any, Metrics]]  # (state, ask, fitness [N])
     best: Callable[[Any], jax.Array]  # state -> best flat parameters found so far
     evaluations_per_step: int
+    fitness: Fitness
+
+    def step(self, state: Any, key: jax.Array) -> tuple[Any, Metrics]:
+        """One generation: ask, evaluate the candidates, tell."""
+        q = self.ask(state, key)
+        return self.tell(state, q, self.fitness(q.candidates, q.key))
 
 
 def rank_key(f: jax.Array) -> jax.Array:

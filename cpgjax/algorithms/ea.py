@@ -28,7 +28,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from cpgjax.algorithms import Algorithm, Fitness, Metrics, rank_key, summarise
+from cpgjax.algorithms import Algorithm, Ask, Fitness, Metrics, rank_key, summarise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -105,18 +105,19 @@ def make(config: EAConfig, fitness: Fitness, init_theta, project=lambda x: x) ->
         pop = jax.vmap(init_theta)(jax.random.split(k_pop, config.pop_size))
         return EAState(pop, fitness(pop, k_eval))
 
-    def step(state: EAState, key: jax.Array) -> tuple[EAState, Metrics]:
+    def ask(state: EAState, key: jax.Array) -> Ask:
         k_sel, k_mut, k_eval = jax.random.split(key, 3)
         d = state.population.shape[1]
         idx = roulette_select(k_sel, state.fitness, config.n_children)
         children = mutate(k_mut, state.population[idx], config.n_mutated(d), config.mutation_sigma)
         children = project(children)
-        merged = jnp.concatenate([state.population, children])
-        f = fitness(merged, k_eval)
-        pop, fit = truncate(merged, f, config.pop_size)
+        return Ask(jnp.concatenate([state.population, children]), k_eval)
+
+    def tell(state: EAState, q: Ask, f: jax.Array) -> tuple[EAState, Metrics]:
+        pop, fit = truncate(q.candidates, f, config.pop_size)
         return EAState(pop, fit), summarise(f)
 
     def best(state: EAState) -> jax.Array:
         return state.population[0]
 
-    return Algorithm("ea", init, step, best, config.pop_size + config.n_children)
+    return Algorithm("ea", init, ask, tell, best, config.pop_size + config.n_children, fitness)

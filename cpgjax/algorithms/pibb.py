@@ -17,7 +17,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from cpgjax.algorithms import Algorithm, Fitness, Metrics, summarise
+from cpgjax.algorithms import Algorithm, Ask, Fitness, Metrics, summarise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -66,14 +66,16 @@ def make(
         theta = init_theta(key) if theta0 is None else jnp.asarray(theta0)
         return PIBBState(theta, jnp.asarray(config.sigma0, theta.dtype))
 
-    def step(state: PIBBState, key: jax.Array) -> tuple[PIBBState, Metrics]:
+    def ask(state: PIBBState, key: jax.Array) -> Ask:
         k_eps, k_eval = jax.random.split(key)
         eps = state.sigma * jax.random.normal(k_eps, (config.n_rollouts, state.theta.shape[0]))
-        f = fitness(state.theta + eps, k_eval)
-        new = PIBBState(state.theta + weights(f, config.h) @ eps, state.sigma * config.decay)
+        return Ask(state.theta + eps, k_eval, eps)
+
+    def tell(state: PIBBState, q: Ask, f: jax.Array) -> tuple[PIBBState, Metrics]:
+        new = PIBBState(state.theta + weights(f, config.h) @ q.aux, state.sigma * config.decay)
         return new, summarise(f)
 
     def best(state: PIBBState) -> jax.Array:
         return state.theta  # the learned policy is the mean, not a lucky rollout
 
-    return Algorithm("pibb", init, step, best, config.n_rollouts)
+    return Algorithm("pibb", init, ask, tell, best, config.n_rollouts, fitness)
