@@ -190,3 +190,29 @@ def test_interrupt_then_resume_equals_uninterrupted(tmp_path, sig):
     assert [r["best"] for r in read_csv(ref / "metrics.csv")] == [r["best"] for r in rows]
     ours, theirs = (np.load(d / "best_params_ea.npz")["theta"] for d in (out, ref))
     np.testing.assert_array_equal(ours, theirs)
+
+
+def test_all_trains_the_grid_together_and_reports(tmp_path, capsys):
+    tiny = ["--generations", "2", "--steps", "20", "--seeds", "1", "--eval-episodes", "1"]
+    tiny += ["--quiet", "--backend", "mujoco"]
+    assert cli("all", *tiny, "--out", tmp_path / "grid") == 0
+    assert "8 run(s) trained together" in capsys.readouterr().out
+    for name in ("nominal_fixed", "nominal", "alternating", "alternating_noisy"):
+        d = tmp_path / "grid" / name
+        for f in ("metrics.csv", "summary.json", "config.json", "best_params_ea.npz"):
+            assert (d / f).stat().st_size > 0, (name, f)
+        assert json.loads((d / "config.json").read_text())["experiment"] == name
+    report = tmp_path / "grid" / "report"
+    md = (report / "results.md").read_text()
+    assert "alternating_noisy" in md and "nominal_fixed" in md
+    assert (report / "fig7_alternating_noisy.png").read_bytes()[:4] == b"\x89PNG"
+    # the grid's nominal experiment is exactly the nominal experiment run alone
+    assert cli("nominal", *tiny, "--out", tmp_path / "alone") == 0
+    grid_rows = read_csv(tmp_path / "grid" / "nominal" / "metrics.csv")
+    alone_rows = read_csv(tmp_path / "alone" / "metrics.csv")
+    assert [r["best"] for r in grid_rows] == [r["best"] for r in alone_rows]
+    # a finished grid resumes to the same numbers; an unfinished one is refused a restart
+    assert cli("all", "--resume", "--quiet", "--out", tmp_path / "grid") == 0
+    assert read_csv(tmp_path / "grid" / "nominal" / "metrics.csv") == grid_rows
+    assert cli("all", *tiny, "--out", tmp_path / "grid") == 2
+    assert "already holds a run" in capsys.readouterr().err

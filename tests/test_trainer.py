@@ -117,3 +117,41 @@ def test_bad_train_config():
     with pytest.raises(ValueError, match="generations=0"):
         trainer.TrainConfig("nominal", generations=0)
     assert jax.default_backend() == "cpu"
+
+
+def test_group_equals_each_member_alone():
+    # one physics call for all members computes exactly what each member computes alone
+    members = [
+        cfg(a, e, gens=4) for e in ("nominal_fixed", "alternating_noisy") for a in ("ea", "pibb")
+    ]
+    g = trainer.make_group(members)
+    state, metrics = g.train([3, 4])
+    for c, m, b in zip(members, metrics, g.best(state), strict=True):
+        tr = trainer.make_train(c)
+        s1, m1 = tr.train([3, 4])
+        np.testing.assert_array_equal(m.best, m1.best)
+        np.testing.assert_array_equal(m.mean, m1.mean)
+        np.testing.assert_array_equal(b, tr.best(s1))
+    assert len({float(m.best[0, -1]) for m in metrics}) == 4  # the members really differ
+
+
+def test_group_resume_equals_uninterrupted(tmp_path):
+    members = [cfg("ea", gens=5), cfg("pibb", "nominal", gens=5)]
+    whole = runner.run_group(members, [0], tmp_path / "a", chunk=2, progress=False)
+    with pytest.raises(runner.Interrupted):
+        runner.run_group(members, [0], tmp_path / "b", chunk=2, progress=False, stop_after=3)
+    resumed = runner.run_group(members, [0], tmp_path / "b", chunk=2, progress=False, resume=True)
+    for w, r in zip(whole, resumed, strict=True):
+        np.testing.assert_array_equal(w.best, r.best)
+        np.testing.assert_array_equal(w.best_params, r.best_params)
+    with pytest.raises(runner.RunError, match="another configuration"):
+        runner.run_group(members[::-1], [0], tmp_path / "b", progress=False, resume=True)
+
+
+def test_bad_group():
+    with pytest.raises(ValueError, match="at least one configuration"):
+        trainer.make_group([])
+    with pytest.raises(ValueError, match="steps=20 of nominal/pibb differs from 40"):
+        trainer.make_group([cfg("ea"), trainer.TrainConfig("nominal", "pibb", 6, 20, "mujoco")])
+    with pytest.raises(ValueError, match="generations=3 of nominal/ea differs from 6"):
+        trainer.make_group([cfg("ea"), cfg("ea", "nominal", gens=3)])
