@@ -24,33 +24,16 @@ COMMAND_BUFFERS = (
     "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
 )
 
-# name, MJXOptions fields, matmul precision, XLA flags, effect on the dynamics
+# name, MJXOptions fields, matmul precision, XLA flags (most telling first: a run cut
+# short by its time limit still reports them)
 LEVERS = [
-    ("model defaults (float32)", {}, None, "", "reference"),
-    ("unroll 4 (env-step scan)", {"unroll": 4}, None, "", "same dynamics"),
-    ("CUDA graphs for loops (XLA command buffers)", {}, None, COMMAND_BUFFERS, "same dynamics"),
-    ("matmul precision highest", {}, "highest", "", "same dynamics"),
-    (
-        "solver iterations 10, line search 10",
-        {"iterations": 10, "ls_iterations": 10},
-        None,
-        "",
-        "changes dynamics",
-    ),
-    (
-        "solver iterations 4, line search 8",
-        {"iterations": 4, "ls_iterations": 8},
-        None,
-        "",
-        "changes dynamics",
-    ),
-    (
-        "solver iterations 1, line search 4",
-        {"iterations": 1, "ls_iterations": 4},
-        None,
-        "",
-        "changes dynamics",
-    ),
+    ("model defaults (float32)", {}, None, ""),
+    ("CUDA graphs for loops (XLA command buffers)", {}, None, COMMAND_BUFFERS),
+    ("solver iterations 10, line search 10", {"iterations": 10, "ls_iterations": 10}, None, ""),
+    ("unroll 4 (env-step scan)", {"unroll": 4}, None, ""),
+    ("matmul precision highest", {}, "highest", ""),
+    ("solver iterations 4, line search 8", {"iterations": 4, "ls_iterations": 8}, None, ""),
+    ("solver iterations 1, line search 4", {"iterations": 1, "ls_iterations": 4}, None, ""),
 ]
 
 
@@ -65,7 +48,7 @@ def one(index: int, batch: int, steps: int, check_steps: int) -> dict:
     from cpgjax import halfcheetah as hc
     from cpgjax.physics import mjx as pmjx
 
-    name, opts, precision, _, effect = LEVERS[index]
+    name, opts, precision, _ = LEVERS[index]
     pmjx.set_options(pmjx.MJXOptions(**opts))
     if precision:
         jax.config.update("jax_default_matmul_precision", precision)
@@ -82,7 +65,6 @@ def one(index: int, batch: int, steps: int, check_steps: int) -> dict:
         rate=batch * steps / best,
         err=err,
         nan=int(np.isnan(got).sum()),
-        effect=effect,
     )
 
 
@@ -105,7 +87,7 @@ def main(argv=None):
     print("| setting | compile s | env steps/s | vs defaults | rel. return error vs C | effect |")
     print("|---|---|---|---|---|---|")
     base = floor = None
-    for i, (name, _, _, flags, _) in enumerate(LEVERS):
+    for i, (name, _, _, flags) in enumerate(LEVERS):
         env = dict(os.environ)
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flags).strip()
         cmd = [
