@@ -19,6 +19,7 @@ import os
 import subprocess
 import sys
 import time
+from pathlib import Path
 
 COMMAND_BUFFERS = (
     "--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE"
@@ -34,10 +35,16 @@ LEVERS = [
     ("matmul precision highest", {}, "highest", ""),
     ("solver iterations 4, line search 8", {"iterations": 4, "ls_iterations": 8}, None, ""),
     ("solver iterations 1, line search 4", {"iterations": 1, "ls_iterations": 4}, None, ""),
+    (
+        "solver iterations 10, line search 10, CUDA graphs",
+        {"iterations": 10, "ls_iterations": 10},
+        None,
+        COMMAND_BUFFERS,
+    ),
 ]
 
 
-def one(index: int, batch: int, steps: int, check_steps: int) -> dict:
+def one(index: int, batch: int, steps: int, check_steps: int, ref_file: str) -> dict:
     """Measure lever ``index`` in this process."""
     import functools
 
@@ -59,12 +66,17 @@ def one(index: int, batch: int, steps: int, check_steps: int) -> dict:
     ref = np.asarray(hc.episode_return(acts, qp, qv, backend="mujoco"), np.float64)
     got = np.asarray(f(acts, qp, qv), np.float64)
     err = float(np.nanmean(np.abs(got - ref)) / np.mean(np.abs(ref)))
+    if index == 0:  # the model defaults: what every other lever is compared with
+        np.save(ref_file, got)
+    base = np.load(ref_file)
+    vs_defaults = float(np.nanmax(np.abs(got - base)) / np.mean(np.abs(ref)))
     return dict(
         name=name,
         compile=first - best,
         rate=batch * steps / best,
         err=err,
         nan=int(np.isnan(got).sum()),
+        vs_defaults=vs_defaults,
     )
 
 
@@ -73,21 +85,34 @@ def main(argv=None):
     ap.add_argument("--batch", type=int, default=8)
     ap.add_argument("--steps", type=int, default=50)
     ap.add_argument("--check-steps", type=int, default=50)
+    ap.add_argument(
+        "--levers", type=int, nargs="+", default=None, help="indices into LEVERS (default: all)"
+    )
     ap.add_argument("--only", type=int, default=None, help=argparse.SUPPRESS)
+    ap.add_argument("--ref-file", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.only is not None:
-        print(json.dumps(one(args.only, args.batch, args.steps, args.check_steps)))
+        r = one(args.only, args.batch, args.steps, args.check_steps, args.ref_file)
+        print(json.dumps(r))
         return
+    import tempfile
+
+    ref_file = str(Path(tempfile.mkdtemp()) / "defaults.npy")
+    chosen = sorted(set([0] + (args.levers or list(range(len(LEVERS))))))
     import jax
 
     print(
         f"# MJX levers on {jax.devices()[0].device_kind}, batch {args.batch}, T={args.steps}, "
         f"error over {args.check_steps} steps vs MuJoCo C, {time.strftime('%Y-%m-%d')}"
     )
-    print("| setting | compile s | env steps/s | vs defaults | rel. return error vs C | effect |")
-    print("|---|---|---|---|---|---|")
+    print(
+        "| setting | compile s | env steps/s | speed vs defaults | rel. return error vs C "
+        "| max rel. difference to defaults | effect |"
+    )
+    print("|---|---|---|---|---|---|---|")
     base = floor = None
-    for i, (name, _, _, flags) in enumerate(LEVERS):
+    for i in chosen:
+        name, _, _, flags = LEVERS[i]
         env = dict(os.environ)
         env["XLA_FLAGS"] = (env.get("XLA_FLAGS", "") + " " + flags).strip()
         cmd = [
@@ -101,6 +126,8 @@ def main(argv=None):
             str(args.steps),
             "--check-steps",
             str(args.check_steps),
+            "--ref-file",
+            ref_file,
         ]
         p = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if p.returncode != 0:
@@ -111,13 +138,16 @@ def main(argv=None):
         if base is None:
             base, floor = r["rate"], r["err"]
             effect = "reference: float32 round-off floor"
+        elif r["vs_defaults"] == 0:
+            effect = "same dynamics (bit-identical returns)"
         elif r["err"] <= 1.5 * floor + 1e-7:
             effect = "same dynamics (error at the floor)"
         else:
             effect = "changes dynamics: stays off"
         print(
             f"| {name} | {r['compile']:.1f} | {r['rate']:,.0f} | {r['rate'] / base:.2f}x | "
-            f"{r['err']:.2e}{' (' + str(r['nan']) + ' NaN)' if r['nan'] else ''} | {effect} |",
+            f"{r['err']:.2e}{' (' + str(r['nan']) + ' NaN)' if r['nan'] else ''} | "
+            f"{r['vs_defaults']:.1e} | {effect} |",
             flush=True,
         )
 

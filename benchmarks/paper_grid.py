@@ -55,9 +55,14 @@ def main(argv=None) -> dict:
     ap.add_argument("--steps", type=int, default=1000)
     ap.add_argument("--backend", default="auto", choices=["auto", "mjx", "mujoco"])
     ap.add_argument("--full", action="store_true", help="time all 500 generations")
+    ap.add_argument("--iterations", type=int, default=None, help="MJX solver iterations")
+    ap.add_argument("--ls-iterations", type=int, default=None, help="MJX line-search iterations")
     ap.add_argument("--separately", action="store_true", help="also time single runs")
     args = ap.parse_args(argv)
     backend = physics.resolve_backend(args.backend)
+    from cpgjax.physics import mjx as pmjx
+
+    pmjx.set_options(pmjx.MJXOptions(iterations=args.iterations, ls_iterations=args.ls_iterations))
     total = experiments.get("nominal").generations
     gens = total - args.chunk if args.full else args.generations
     configs = [
@@ -67,7 +72,8 @@ def main(argv=None) -> dict:
     ]
     print(
         f"# paper grid: {len(configs)} runs x {args.seeds} seeds, T={args.steps}, {backend} on "
-        f"{jax.devices()[0].device_kind}, JAX {jax.__version__}, {time.strftime('%Y-%m-%d')}"
+        f"{jax.devices()[0].device_kind}, JAX {jax.__version__}, {time.strftime('%Y-%m-%d')}, "
+        f"MJX {pmjx.OPTIONS}"
     )
     print(
         "| what | episodes per generation | compile s | s per generation | env steps/s | "
