@@ -39,6 +39,8 @@ DEFAULTS = dict(
     checkpoint_every=5,
     eval_episodes=5,
     window=20,
+    mjx_iterations=None,
+    mjx_ls_iterations=None,
 )
 CONFIG_FILE = "config.json"
 
@@ -120,6 +122,19 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--window", type=int, default=None, help="rolling-mean window of the curves (default: 20)"
     )
+    p.add_argument(
+        "--mjx-iterations",
+        type=int,
+        default=None,
+        help="mjx only: cap on the constraint solver's iterations (default: the model's, 100)",
+    )
+    p.add_argument(
+        "--mjx-ls-iterations",
+        type=int,
+        default=None,
+        help="mjx only: line-search iterations per solver iteration (default: the model's, 50); "
+        "fewer are much faster on a GPU and change results slightly (benchmarks/README.md)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--devices",
@@ -186,11 +201,17 @@ def _options(args: argparse.Namespace) -> dict:
         ("eval_episodes", 1),
         ("window", 1),
         ("seed", 0),
+        ("mjx_iterations", 1),
+        ("mjx_ls_iterations", 1),
     ]:
         v = opts[name]
         if v is not None and v < low:
             flag = "--" + name.replace("_", "-")
             raise UsageError(f"{flag}={v} is out of range; allowed: >= {low}")
+    solver = [k for k in ("mjx_iterations", "mjx_ls_iterations") if opts[k] is not None]
+    if solver and backend != "mjx":
+        flag = "--" + solver[0].replace("_", "-")
+        raise UsageError(f"{flag} applies to the mjx backend only; the backend is {backend}")
     return opts
 
 
@@ -250,6 +271,11 @@ def _run(args: argparse.Namespace, names: list[str]):
     if main:
         io.write_json(out / CONFIG_FILE, record)
     devices = args.devices if args.devices is not None else (1 if backend == "mujoco" else None)
+    if backend == "mjx":
+        from cpgjax.physics import mjx
+
+        solver = dict(iterations=opts["mjx_iterations"], ls_iterations=opts["mjx_ls_iterations"])
+        mjx.set_options(mjx.MJXOptions(**solver))
     configs = [
         trainer.TrainConfig(name, a, opts["generations"], opts["steps"], backend)
         for name in names

@@ -55,6 +55,10 @@ def fingerprint(config: trainer_lib.TrainConfig, seeds) -> dict:
     d.pop("generations")
     d["steps"] = config.eval_config.steps
     d["backend"] = trainer_lib.evaluate.physics.resolve_backend(config.backend)
+    if d["backend"] == "mjx":  # solver settings change the numbers
+        from cpgjax.physics import mjx
+
+        d["mjx"] = dataclasses.asdict(mjx.OPTIONS)
     d["seeds"] = [int(s) for s in seeds]
     return json.loads(json.dumps(d))
 

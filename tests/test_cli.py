@@ -111,6 +111,11 @@ def test_end_to_end_outputs(tmp_path, capsys):
         (["nominal", "--generations", "-3"], "--generations=-3 is out of range"),
         (["nominal", "--steps", "0"], "--steps=0 is out of range"),
         (["nominal", "--resume"], "nothing to resume"),
+        (
+            ["nominal", "--backend", "mujoco", "--mjx-ls-iterations", "5"],
+            "--mjx-ls-iterations applies to the mjx backend only; the backend is mujoco",
+        ),
+        (["nominal", "--backend", "mjx", "--mjx-iterations", "0"], "--mjx-iterations=0 is out"),
     ],
 )
 def test_bad_input_one_line_exit_2(tmp_path, capsys, args, msg):
