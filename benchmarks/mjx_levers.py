@@ -28,23 +28,40 @@ COMMAND_BUFFERS = (
 # name, MJXOptions fields, matmul precision, XLA flags (most telling first: a run cut
 # short by its time limit still reports them)
 LEVERS = [
-    ("model defaults (float32)", {}, None, ""),
+    ("model defaults (float32; Newton cap 100, line search 50)", {}, None, ""),
+    ("Newton cap 10", {"iterations": 10}, None, ""),
+    ("line search 10", {"ls_iterations": 10}, None, ""),
+    ("line search 5", {"ls_iterations": 5}, None, ""),
+    ("line search 5, CUDA graphs for loops", {"ls_iterations": 5}, None, COMMAND_BUFFERS),
     ("CUDA graphs for loops (XLA command buffers)", {}, None, COMMAND_BUFFERS),
-    ("solver iterations 10, line search 10", {"iterations": 10, "ls_iterations": 10}, None, ""),
     ("unroll 4 (env-step scan)", {"unroll": 4}, None, ""),
     ("matmul precision highest", {}, "highest", ""),
-    ("solver iterations 4, line search 8", {"iterations": 4, "ls_iterations": 8}, None, ""),
-    ("solver iterations 1, line search 4", {"iterations": 1, "ls_iterations": 4}, None, ""),
-    (
-        "solver iterations 10, line search 10, CUDA graphs",
-        {"iterations": 10, "ls_iterations": 10},
-        None,
-        COMMAND_BUFFERS,
-    ),
+    ("Newton cap 4, line search 8", {"iterations": 4, "ls_iterations": 8}, None, ""),
+    ("Newton cap 1, line search 4", {"iterations": 1, "ls_iterations": 4}, None, ""),
 ]
 
 
-def one(index: int, batch: int, steps: int, check_steps: int, ref_file: str) -> dict:
+def check_inputs(policies: str | None, steps: int):
+    """Episodes of the accuracy check: trained policies of a run folder, or random ones."""
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+    import physics_throughput as pt
+
+    from cpgjax import evaluate, experiments
+
+    if not policies:
+        return pt.inputs(256, steps)
+    eps = []
+    for alg in experiments.ALGORITHMS:
+        th = np.load(Path(policies) / f"best_params_{alg}.npz")["theta"]
+        ec = experiments.get("alternating_noisy").eval_config(alg, steps=steps)
+        th = jnp.asarray(np.repeat(th, 12, axis=0))  # 12 episodes of each trained seed
+        eps.append(evaluate.episodes(ec, th, jax.random.key(7)))
+    return tuple(jnp.concatenate([e[i] for e in eps]) for i in range(3))
+
+
+def one(index: int, args) -> dict:
     """Measure lever ``index`` in this process."""
     import functools
 
@@ -60,20 +77,20 @@ def one(index: int, batch: int, steps: int, check_steps: int, ref_file: str) -> 
     if precision:
         jax.config.update("jax_default_matmul_precision", precision)
     f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
-    acts, qp, qv = pt.inputs(batch, steps)
+    acts, qp, qv = pt.inputs(args.batch, args.steps)
     first, best = pt.time_call(functools.partial(f, acts, qp, qv), 2)
-    acts, qp, qv = pt.inputs(min(batch, 256), check_steps)
+    acts, qp, qv = check_inputs(args.policies, args.check_steps)
     ref = np.asarray(hc.episode_return(acts, qp, qv, backend="mujoco"), np.float64)
     got = np.asarray(f(acts, qp, qv), np.float64)
     err = float(np.nanmean(np.abs(got - ref)) / np.mean(np.abs(ref)))
     if index == 0:  # the model defaults: what every other lever is compared with
-        np.save(ref_file, got)
-    base = np.load(ref_file)
+        np.save(args.ref_file, got)
+    base = np.load(args.ref_file)
     vs_defaults = float(np.nanmax(np.abs(got - base)) / np.mean(np.abs(ref)))
     return dict(
         name=name,
         compile=first - best,
-        rate=batch * steps / best,
+        rate=args.batch * args.steps / best,
         err=err,
         nan=int(np.isnan(got).sum()),
         vs_defaults=vs_defaults,
@@ -88,11 +105,17 @@ def main(argv=None):
     ap.add_argument(
         "--levers", type=int, nargs="+", default=None, help="indices into LEVERS (default: all)"
     )
+    ap.add_argument(
+        "--policies",
+        default=None,
+        help="run folder whose trained policies (best_params_*.npz) drive the accuracy check "
+        "(default: 256 random controllers)",
+    )
     ap.add_argument("--only", type=int, default=None, help=argparse.SUPPRESS)
     ap.add_argument("--ref-file", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.only is not None:
-        r = one(args.only, args.batch, args.steps, args.check_steps, args.ref_file)
+        r = one(args.only, args)
         print(json.dumps(r))
         return
     import tempfile
@@ -103,7 +126,9 @@ def main(argv=None):
 
     print(
         f"# MJX levers on {jax.devices()[0].device_kind}, batch {args.batch}, T={args.steps}, "
-        f"error over {args.check_steps} steps vs MuJoCo C, {time.strftime('%Y-%m-%d')}"
+        f"error over {args.check_steps} steps vs MuJoCo C on "
+        f"{'trained policies of ' + args.policies if args.policies else 'random controllers'}, "
+        f"{time.strftime('%Y-%m-%d')}"
     )
     print(
         "| setting | compile s | env steps/s | speed vs defaults | rel. return error vs C "
@@ -128,6 +153,7 @@ def main(argv=None):
             str(args.check_steps),
             "--ref-file",
             ref_file,
+            *(["--policies", args.policies] if args.policies else []),
         ]
         p = subprocess.run(cmd, env=env, capture_output=True, text=True)
         if p.returncode != 0:
