@@ -167,7 +167,7 @@ def main(argv=None):
         elif r["vs_defaults"] == 0:
             effect = "same dynamics (bit-identical returns)"
         elif r["err"] <= 1.5 * floor + 1e-7:
-            effect = "same dynamics (error at the floor)"
+            effect = "changes results, within the float32 error floor: stays off"
         else:
             effect = "changes dynamics: stays off"
         print(
