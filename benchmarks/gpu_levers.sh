@@ -5,6 +5,6 @@
 set -u
 out=${1:-/tmp/out}; mkdir -p "$out"
 cd benchmarks
-timeout 110 python3 paper_grid.py --seeds 10 --generations 5 --chunk 5 --ls-iterations 5 2>&1 | tee "$out/grid_ls5.txt"
+timeout 110 python3 paper_grid.py --seeds 10 --generations 2 --chunk 1 --ls-iterations 5 2>&1 | tee "$out/grid_ls5.txt"
 XLA_FLAGS=--xla_gpu_enable_command_buffer=FUSION,CUBLAS,CUBLASLT,CUSTOM_CALL,CUDNN,CONDITIONAL,WHILE \
-  timeout 90 python3 paper_grid.py --seeds 10 --generations 5 --chunk 5 --ls-iterations 5 2>&1 | tee "$out/grid_ls5_cmdbuf.txt"
+  timeout 90 python3 paper_grid.py --seeds 10 --generations 1 --chunk 1 --ls-iterations 5 2>&1 | tee "$out/grid_ls5_cmdbuf.txt"
