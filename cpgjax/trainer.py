@@ -174,11 +174,19 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
     return algs, init_one, chunk_one, best_one
 
 
-def _init_seeds(init_one):
+def _jitted(init_one, chunk_one, best_one, generations: int):
+    """Seed-vmapped, jitted ``init``, ``run_chunk``, ``train``, ``best`` of per-seed functions."""
+
+    @jax.jit
     def init(seeds):
         return jax.vmap(init_one)(jax.vmap(_raw_key)(jnp.asarray(seeds, jnp.uint32)))
 
-    return init
+    run_chunk = jax.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
+
+    def train(seeds):
+        return run_chunk(init(seeds), generations)
+
+    return init, run_chunk, train, jax.jit(jax.vmap(best_one))
 
 
 def make_group(configs) -> Group:
@@ -190,31 +198,21 @@ def make_group(configs) -> Group:
     """
     configs = check_group(configs)
     algs, init_one, chunk_one, best_one = _group_functions(configs)
-    init = jax.jit(_init_seeds(init_one))
-    run_chunk = jax.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
-
-    def train(seeds):
-        return run_chunk(init(seeds), configs[0].n_generations)
-
-    return Group(configs, algs, init, run_chunk, train, jax.jit(jax.vmap(best_one)))
+    return Group(configs, algs, *_jitted(init_one, chunk_one, best_one, configs[0].n_generations))
 
 
 def make_train(config: TrainConfig) -> Trainer:
     """Build the jitted, seed-vmapped trainer for ``config`` (a group of one)."""
     (alg,), init_one, chunk_one, best_one = _group_functions((config,))
-    init = jax.jit(_init_seeds(lambda k: init_one(k)[0]))
 
     def chunk_single(state, n: int):
         states, metrics = chunk_one((state,), n)
         return states[0], metrics[0]
 
-    run_chunk = jax.jit(jax.vmap(chunk_single, in_axes=(0, None)), static_argnums=1)
-
-    def train(seeds):
-        return run_chunk(init(seeds), config.n_generations)
-
-    best = jax.jit(jax.vmap(lambda s: best_one((s,))[0]))
-    return Trainer(config, alg, init, run_chunk, train, best)
+    fns = _jitted(
+        lambda k: init_one(k)[0], chunk_single, lambda s: best_one((s,))[0], config.n_generations
+    )
+    return Trainer(config, alg, *fns)
 
 
 def metrics_to_numpy(m: Metrics) -> dict[str, np.ndarray]:
