@@ -240,18 +240,19 @@ def _main(argv) -> int:
 
     distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     if args.experiment != "all":
-        return _run(args, [args.experiment])
+        _run(args, [args.experiment])
+        return 0
     out = _run(args, list(experiments.EXPERIMENTS))
     if distributed.is_main():
         print(f"report:  {report.write(out, out / 'report')}")
     return 0
 
 
-def _run(args: argparse.Namespace, names: list[str]):
+def _run(args: argparse.Namespace, names: list[str]) -> Path:
     """Train every algorithm of every named experiment together, then write their outputs.
 
     One experiment writes into ``--out``; several (``all``) into ``--out/<experiment>``,
-    with the group's config and checkpoints in ``--out``.  Returns 0 or the folder.
+    with the group's config and checkpoints in ``--out``.  Returns ``--out``.
     """
     import jax
 
@@ -308,13 +309,13 @@ def _run(args: argparse.Namespace, names: list[str]):
     )
     train_seconds = time.perf_counter() - t_start
     if not main:
-        return 0
+        return out
     print(f"trained in {train_seconds:.1f} s", flush=True)
     for name in names:
         sub = out if len(names) == 1 else out / name
         mine = {r.config.algorithm: r for r in results if r.config.experiment == name}
         _write_outputs(sub, name, mine, dict(record, experiment=name), opts, train_seconds)
-    return 0 if len(names) == 1 else out
+    return out
 
 
 def _write_outputs(
