@@ -25,17 +25,22 @@ from cpgjax import halfcheetah as hc
 from cpgjax.physics import mujoco_c
 
 
-def time_chunk(tr, seeds: int, gens: int) -> tuple[float, float]:
-    """(compile+first-call seconds, seconds of a timed call of ``gens`` generations)."""
+def time_chunk(tr, seeds: int, gens: int, repeats: int = 1) -> tuple[float, float]:
+    """(compile+first-call seconds, mean seconds of ``repeats`` timed calls of ``gens``).
+
+    ``tr`` is a trainer or a group (:func:`cpgjax.trainer.make_group`): anything with
+    ``init(seeds)`` and ``run_chunk(state, n)``.
+    """
     t0 = time.perf_counter()
     state = tr.init(np.arange(seeds))
     state, m = tr.run_chunk(state, gens)
     jax.block_until_ready(m)
     first = time.perf_counter() - t0
     t0 = time.perf_counter()
-    state, m = tr.run_chunk(state, gens)
-    jax.block_until_ready(m)
-    return first, time.perf_counter() - t0
+    for _ in range(repeats):
+        state, m = tr.run_chunk(state, gens)
+        jax.block_until_ready(m)
+    return first, (time.perf_counter() - t0) / repeats
 
 
 def raw_rate(config: trainer.TrainConfig, batch: int) -> float:

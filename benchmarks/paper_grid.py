@@ -15,35 +15,25 @@ from __future__ import annotations
 import argparse
 import time
 
+import generations_per_second as gps
 import jax
-import numpy as np
 
 from cpgjax import experiments, physics, trainer
 
 
 def time_group(configs, seeds: int, gens: int, chunk: int) -> dict:
-    """Compile seconds, seconds per generation and the final best of each member."""
+    """Compile seconds and seconds per generation of ``configs`` trained together."""
     g = trainer.make_group(configs)
-    t0 = time.perf_counter()
-    state = g.init(np.arange(seeds))
-    state, m = g.run_chunk(state, chunk)
-    jax.block_until_ready(m)
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    done = 0
-    while done < gens:
-        state, m = g.run_chunk(state, chunk)
-        jax.block_until_ready(m)
-        done += chunk
-    per_gen = (time.perf_counter() - t0) / done
+    repeats = max(1, -(-gens // chunk))
+    first, per_call = gps.time_chunk(g, seeds, chunk, repeats)
+    per_gen = per_call / chunk
     evals = sum(a.evaluations_per_step for a in g.algorithms) * seeds
     return dict(
-        compile=first - chunk * per_gen,
+        compile=first - per_call,
         per_gen=per_gen,
         batch=evals,
         rate=evals * configs[0].eval_config.steps / per_gen,
-        best=[float(np.nanmean(x.best[:, -1])) for x in m],
-        generations=chunk + done,
+        generations=chunk * (repeats + 1),
     )
 
 
@@ -105,12 +95,6 @@ def main(argv=None) -> dict:
             f"({alone / 60:.1f} min) |"
         )
         out["sequential_wall"] = alone
-    print(
-        "final best per run (mean over seeds): "
-        + ", ".join(
-            f"{c.experiment}/{c.algorithm} {b:.0f}" for c, b in zip(configs, r["best"], strict=True)
-        )
-    )
     return out
 
 
