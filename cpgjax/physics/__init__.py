@@ -5,13 +5,16 @@ reward around it (``forward_weight * dx/dt - ctrl_cost_weight * |a|^2`` per step
 early termination).  For an open-loop controller the return only needs the final x
 position and the actions, so no backend keeps per-step data.
 
-Two backends compute :func:`episode_return` and both are callable from inside
-``jax.jit``, ``jax.vmap`` and ``lax.scan``:
+Three backends compute :func:`episode_return`, all callable from inside ``jax.jit``,
+``jax.vmap`` and ``lax.scan`` (one call simulates the whole batch, also under vmap):
 
 - ``"mujoco"``: MuJoCo's C engine, ``mujoco.rollout`` on every core, behind
-  ``jax.pure_callback`` (one call simulates the whole batch, also under vmap);
-- ``"mjx"``: pure JAX on mujoco-mjx, for GPUs and TPUs;
-- ``"auto"``: ``mujoco`` when JAX's default backend is the CPU, ``mjx`` otherwise.
+  ``jax.pure_callback``;
+- ``"warp"``: MuJoCo Warp (MJWarp), MuJoCo's GPU engine for many parallel worlds, one
+  XLA FFI call per batch of whole episodes (needs ``warp-lang``; runs slowly on a CPU);
+- ``"mjx"``: MJX's pure-JAX implementation (GPUs and TPUs; latency-bound on this model);
+- ``"auto"``: what was measured fastest on such a host (:func:`choose_backend`): ``warp``
+  on a CUDA device when warp-lang imports, else the C engine on the host's cores.
 
 Another morphology is another :class:`Morphology`; nothing above this layer changes.
 """
@@ -31,7 +34,7 @@ from cpgjax._checks import check_finite, check_shape
 
 log = logging.getLogger(__name__)
 
-BACKENDS = ("auto", "mujoco", "mjx")
+BACKENDS = ("auto", "mujoco", "warp", "mjx")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -87,12 +90,46 @@ def captured_warnings():
         mujoco.set_mju_user_warning(old)
 
 
+@functools.cache
+def _warp_importable() -> bool:
+    try:
+        from cpgjax.physics import warp  # noqa: F401
+    except ImportError:
+        return False
+    return True
+
+
+def choose_backend(platform: str | None = None, warp_importable=None) -> tuple[str, str]:
+    """``(backend, reason)`` that ``auto`` picks on this host (arguments: for tests).
+
+    On one H200 host (benchmarks/README.md) MJWarp ran the trainer's batch 12x faster
+    than MJX's JAX implementation, and the host's C engine 7x faster; MJX is never
+    chosen on its own.
+    """
+    platform = platform or jax.default_backend()
+    if platform == "gpu" or platform == "cuda":
+        if (warp_importable or _warp_importable)():
+            return "warp", "a CUDA device and warp-lang: MuJoCo Warp is the fastest engine there"
+        return "mujoco", (
+            "a CUDA device but no warp-lang (pip install 'cpgjax[cuda]'): the C engine on "
+            "the host's cores beats MJX's JAX implementation"
+        )
+    if platform == "cpu":
+        return "mujoco", "no accelerator: MuJoCo's C engine on every core"
+    return "mjx", f"a {platform} device: MJX's JAX implementation is the engine that runs there"
+
+
 def resolve_backend(backend: str) -> str:
-    """``"mujoco"`` or ``"mjx"`` for a backend name (``auto`` picks by JAX's device)."""
+    """The concrete backend of a backend name (``auto``: :func:`choose_backend`)."""
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
     if backend == "auto":
-        return "mujoco" if jax.default_backend() == "cpu" else "mjx"
+        return choose_backend()[0]
+    if backend == "warp" and not _warp_importable():
+        raise ValueError(
+            "backend 'warp' needs the warp-lang package (pip install 'cpgjax[cuda]'); "
+            "allowed without it: auto, mujoco, mjx"
+        )
     return backend
 
 
@@ -130,6 +167,8 @@ def episode_outcome(
     name = resolve_backend(backend)
     if name == "mujoco":
         from cpgjax.physics import mujoco_c as impl
+    elif name == "warp":
+        from cpgjax.physics import warp as impl
     else:
         from cpgjax.physics import mjx as impl
     disp, ctrl = impl.displacement_and_ctrl(actions, qpos0, qvel0, morph)

@@ -4,6 +4,13 @@ Each episode is a ``lax.scan`` over environment steps, each ``frame_skip`` MJX s
 only the final MJX data is kept (no per-step stacking).  Batches are ``vmap``-ed, so
 the same code runs a population, or many seeds' populations, on one device.
 
+MJX's line search is a fixed-length ``lax.scan`` over a ``lax.cond``
+(``_while_loop_scan`` in ``mujoco/mjx/_src/solver.py``); under ``vmap`` the cond becomes
+a select, so every one of its ``ls_iterations`` runs at every solver iteration.  While
+this backend traces MJX it swaps that helper for a ``lax.while_loop`` with the same
+condition and cap: the same function, bit for bit (a test checks), without the idle
+iterations.  The swap is made only on the mujoco-mjx versions it was tested on.
+
 A simulation that produces a non-finite position or velocity returns NaN.
 """
 
@@ -12,7 +19,9 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import importlib.metadata
 import io
+import logging
 
 import jax
 import jax.numpy as jnp
@@ -21,15 +30,22 @@ from cpgjax.physics import Morphology
 
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints when the optional warp is absent
     from mujoco import mjx
+    from mujoco.mjx._src import solver as _mjx_solver
+
+log = logging.getLogger(__name__)
+
+LINESEARCH_TESTED = ("3.17.0",)
+"""mujoco-mjx versions whose line search the ``while_loop`` swap was checked against."""
 
 
 @dataclasses.dataclass(frozen=True)
 class MJXOptions:
-    """Speed settings.  Only ``unroll`` keeps the dynamics identical to the C model."""
+    """Speed settings.  ``unroll`` and ``while_linesearch`` keep the dynamics identical."""
 
     unroll: int = 1  # unroll of the scan over environment steps
     iterations: int | None = None  # solver iterations (None: the model's own)
     ls_iterations: int | None = None  # line-search iterations (None: the model's own)
+    while_linesearch: bool = True  # line search as a while_loop (same results, fewer steps)
 
 
 OPTIONS = MJXOptions()
@@ -56,6 +72,56 @@ def _put_model(morph: Morphology, x64: bool, iterations, ls_iterations):
         return mjx.put_model(m, impl="jax")
 
 
+def _while_loop_capped(cond_fun, body_fun, init_val, max_iter):
+    """``_while_loop_scan``'s function as a ``lax.while_loop``: same steps, no idle ones."""
+
+    def cond(carry):
+        i, val = carry
+        return (i < max_iter) & cond_fun(val)
+
+    def body(carry):
+        i, val = carry
+        return i + 1, body_fun(val)
+
+    return jax.lax.while_loop(cond, body, (jnp.int32(0), init_val))[1]
+
+
+def _mjx_version() -> str:
+    try:
+        return importlib.metadata.version("mujoco-mjx")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+@functools.cache
+def linesearch_swap_supported() -> bool:
+    """Whether this mujoco-mjx is one the swap was tested on (warns once otherwise)."""
+    version = _mjx_version()
+    ok = version in LINESEARCH_TESTED and hasattr(_mjx_solver, "_while_loop_scan")
+    if not ok:
+        log.warning(
+            "mujoco-mjx %s is not one the line-search speed-up was tested on (%s): "
+            "MJX runs its own line search, unchanged and slower",
+            version,
+            ", ".join(LINESEARCH_TESTED),
+        )
+    return ok
+
+
+@contextlib.contextmanager
+def while_linesearch(enabled: bool = True):
+    """While tracing inside this block, MJX's line search is a ``lax.while_loop``."""
+    if not (enabled and linesearch_swap_supported()):
+        yield
+        return
+    original = _mjx_solver._while_loop_scan
+    _mjx_solver._while_loop_scan = _while_loop_capped
+    try:
+        yield
+    finally:
+        _mjx_solver._while_loop_scan = original
+
+
 def model(morph: Morphology):
     """The MJX model of a morphology under the current options and precision."""
     o = OPTIONS
@@ -76,7 +142,8 @@ def final_x(actions: jax.Array, qpos0: jax.Array, qvel0: jax.Array, morph: Morph
             d = jax.lax.fori_loop(0, fs, lambda _, d: mjx.step(mx, d), d)
             return d, None
 
-        d, _ = jax.lax.scan(env_step, d, a, unroll=unroll)
+        with while_linesearch(OPTIONS.while_linesearch):
+            d, _ = jax.lax.scan(env_step, d, a, unroll=unroll)
         finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
         return jnp.where(finite, d.qpos[xi], jnp.nan)
 
