@@ -6,7 +6,10 @@ called directly from NumPy on the same actions and threads (the ceiling for the
 ``mujoco`` backend).  Compile time (first call) is reported apart from the timed calls.
 
     python benchmarks/physics_throughput.py                       # CPU defaults
-    python benchmarks/physics_throughput.py --backends mjx --batch 256 4096 65536 --steps 1000
+    python benchmarks/physics_throughput.py --engines "raw mjwarp" warp mjx --batch 1200 16384
+
+``raw mjwarp`` is MuJoCo Warp driven directly from Python (one CUDA graph per env step),
+the ceiling of the ``warp`` backend as ``raw rollout`` is the ``mujoco`` backend's.
 """
 
 from __future__ import annotations
@@ -75,22 +78,105 @@ def raw_rollout(acts, qp, qv):
     return run
 
 
+def raw_mjwarp(acts, qp, qv):
+    """MJWarp used directly, as its own benchmarks do: no JAX, one CUDA graph of
+    ``frame_skip`` steps per env step launched from Python, ctrl copied in before each."""
+    import warp as wp
+
+    from cpgjax.physics import warp as pw
+
+    m = hc.HALF_CHEETAH.model()
+    n, t, nu = acts.shape
+    ncon, njmax = pw.buffer_sizes(m)
+    mw = pw.mjw.put_model(m)
+    d = pw.mjw.make_data(m, nworld=n, naconmax=ncon * n, njmax=njmax)
+    ctrl = wp.array(np.ascontiguousarray(np.swapaxes(np.asarray(acts, np.float32), 0, 1)))
+    qp0, qv0 = wp.array(np.asarray(qp, np.float32)), wp.array(np.asarray(qv, np.float32))
+
+    def substeps():
+        for _ in range(hc.HALF_CHEETAH.frame_skip):
+            pw.mjw.step(mw, d)
+
+    substeps()  # load the kernels before capturing
+    graph = None
+    if wp.get_device().is_cuda:
+        with wp.ScopedCapture() as cap:
+            substeps()
+        graph = cap.graph
+
+    def run():
+        wp.copy(d.qpos, qp0)
+        wp.copy(d.qvel, qv0)
+        d.qacc_warmstart.zero_()
+        d.time.zero_()
+        for k in range(t):
+            wp.copy(d.ctrl, ctrl[k])
+            if graph is None:
+                substeps()
+            else:
+                wp.capture_launch(graph)
+        wp.synchronize()
+        return d.qpos.numpy()[:, 0]
+
+    return run
+
+
+def engines() -> dict:
+    """Row label -> (backend family, factory of a timed call on (acts, qp, qv))."""
+    from cpgjax.physics import mjx as pm
+
+    def jitted(backend, before=None, **kw):
+        def make(acts, qp, qv):
+            if before:
+                before()
+            if backend == "warp":
+                from cpgjax.physics import warp as pw
+
+                opts = pw.WarpOptions(**kw)
+                f = jax.jit(lambda a, p, v: pw.final_x(a, p, v, hc.HALF_CHEETAH, opts))
+            else:
+                f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend=backend))
+            return functools.partial(f, acts, qp, qv)
+
+        return make
+
+    mjx_own = functools.partial(pm.set_options, pm.MJXOptions(while_linesearch=False))
+    mjx_while = functools.partial(pm.set_options, pm.MJXOptions(while_linesearch=True))
+    return {
+        "raw rollout": ("mujoco", raw_rollout),
+        "mujoco": ("mujoco", jitted("mujoco")),
+        "raw mjwarp": ("warp", raw_mjwarp),
+        "warp": ("warp", jitted("warp", graph="step")),
+        "warp, episode graph": ("warp", jitted("warp", graph="episode")),
+        "mjx": ("mjx", jitted("mjx", mjx_while)),
+        "mjx, its own line search": ("mjx", jitted("mjx", mjx_own)),
+    }
+
+
 def main(argv=None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawTextHelpFormatter)
-    ap.add_argument("--backends", nargs="+", default=["mujoco", "mjx"], choices=["mujoco", "mjx"])
+    table = engines()
+    ap.add_argument(
+        "--engines",
+        nargs="+",
+        default=["raw rollout", "mujoco", "mjx"],
+        choices=list(table),
+        metavar="ENGINE",
+        help=f"rows to time, of: {', '.join(repr(k) for k in table)}",
+    )
     ap.add_argument("--batch", nargs="+", type=int, default=[10, 100, 1000])
     ap.add_argument("--steps", type=int, default=1000, help="env steps per episode (default 1000)")
     ap.add_argument(
-        "--mjx-max-batch-on-cpu",
+        "--slow-max-batch-on-cpu",
         type=int,
         default=100,
-        help="skip larger MJX batches on a CPU, where MJX is slow (default 100)",
+        help="skip larger mjx/warp batches on a CPU, where they are slow (default 100)",
     )
     ap.add_argument(
-        "--mjx-steps-on-cpu",
+        "--slow-steps-on-cpu",
         type=int,
         default=100,
-        help="episode length for MJX on a CPU (default 100)",
+        help="episode length for mjx/warp on a CPU (default 100)",
     )
     ap.add_argument("--repeats", type=int, default=3)
     args = ap.parse_args(argv)
@@ -101,73 +187,43 @@ def main(argv=None) -> list[dict]:
         f"C threads {mujoco_c.num_threads()} | {time.strftime('%Y-%m-%d')}"
     )
     print(
-        "| backend | batch | steps | compile s | run s | env steps/s | vs raw rollout "
-        "| us per env step of the batch | peak device memory GB |"
+        "| engine | batch | steps | compile s | run s | env steps/s | vs raw rollout "
+        "| ms per env step of the batch | peak JAX device memory GB |"
     )
     print("|---|---|---|---|---|---|---|---|---|")
-    rows = []
+    rows, failed = [], set()
     for batch in args.batch:
         raw_rate = None
-        if "mujoco" in args.backends:
-            acts, qp, qv = inputs(batch, args.steps)
-            _, raw_s = time_call(raw_rollout(acts, qp, qv), args.repeats)
-            raw_rate = batch * args.steps / raw_s
-            f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mujoco"))
-            first, best = time_call(functools.partial(f, acts, qp, qv), args.repeats)
-            rate = batch * args.steps / best
-            rows.append(
-                dict(
-                    backend="raw rollout",
-                    batch=batch,
-                    steps=args.steps,
-                    compile=0.0,
-                    run=raw_s,
-                    rate=raw_rate,
-                    ratio=1.0,
-                )
-            )
-            rows.append(
-                dict(
-                    backend="mujoco",
-                    batch=batch,
-                    steps=args.steps,
-                    compile=first - best,
-                    run=best,
-                    rate=rate,
-                    ratio=rate / raw_rate,
-                )
-            )
-        if "mjx" in args.backends:
-            if on_cpu and batch > args.mjx_max_batch_on_cpu:
+        for name in args.engines:
+            family, make = table[name]
+            slow = on_cpu and family != "mujoco"
+            if name in failed or (slow and batch > args.slow_max_batch_on_cpu):
                 continue
-            steps = args.mjx_steps_on_cpu if on_cpu else args.steps
+            steps = args.slow_steps_on_cpu if slow else args.steps
             try:
                 acts, qp, qv = inputs(batch, steps)
-                f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
-                first, best = time_call(functools.partial(f, acts, qp, qv), args.repeats)
+                first, best = time_call(make(acts, qp, qv), args.repeats)
             except Exception as e:  # out of device memory: the largest batch is found
-                print(f"| mjx | {batch} | {steps} | failed: {str(e).splitlines()[0][:100]} |")
-                break
-            rate = batch * steps / best
-            rows.append(
-                dict(
-                    backend="mjx",
-                    batch=batch,
-                    steps=steps,
-                    compile=first - best,
-                    run=best,
-                    rate=rate,
-                    ratio=rate / raw_rate if raw_rate else float("nan"),
-                )
-            )
-        for r in rows[-3:]:
-            if r.get("printed"):
+                print(f"| {name} | {batch} | {steps} | failed: {str(e).splitlines()[0][:100]} |")
+                failed.add(name)
                 continue
-            r["printed"] = True
+            rate = batch * steps / best
+            if name == "raw rollout":
+                raw_rate = rate
+            row = dict(
+                engine=name,
+                batch=batch,
+                steps=steps,
+                compile=first - best,
+                run=best,
+                rate=rate,
+                ratio=rate / raw_rate if raw_rate else float("nan"),
+            )
+            rows.append(row)
             print(
-                f"| {r['backend']} | {r['batch']} | {r['steps']} | {r['compile']:.1f} | "
-                f"{r['run']:.3f} | {r['rate']:,.0f} | {r['ratio']:.2f} | "
-                f"{1e6 * r['run'] / r['steps']:.1f} | {peak_gb()} |",
+                f"| {name} | {batch} | {steps} | {row['compile']:.1f} | "
+                f"{best:.3f} | {rate:,.0f} | {row['ratio']:.2f} | "
+                f"{1e3 * best / steps:.3f} | {peak_gb()} |",
                 flush=True,
             )
     return rows

@@ -46,7 +46,7 @@ CONFIG_FILE = "config.json"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from cpgjax import experiments
+    from cpgjax import experiments, physics
 
     p = argparse.ArgumentParser(
         prog="python -m cpgjax.run",
@@ -69,7 +69,8 @@ def build_parser() -> argparse.ArgumentParser:
         "--seeds",
         type=int,
         default=None,
-        help="number of seeds trained together (default: 2 on the mujoco CPU backend, 10 on mjx)",
+        help="number of seeds trained together (default: 2 on the mujoco CPU backend, "
+        "10 on warp and mjx)",
     )
     p.add_argument(
         "--seed", type=int, default=None, help="first seed; seeds are S..S+N-1 (default: 0)"
@@ -88,9 +89,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--backend",
-        choices=["auto", "mjx", "mujoco"],
+        choices=list(physics.BACKENDS),
         default=None,
-        help="physics: mujoco (C, CPU), mjx (JAX, GPU), auto picks by device (default: auto)",
+        help="physics: mujoco (MuJoCo C on the host's cores), warp (MuJoCo Warp, GPU), "
+        "mjx (MJX's JAX implementation); auto picks the fastest measured on the host: "
+        "warp on a CUDA device with warp-lang, else mujoco (default: auto)",
     )
     p.add_argument(
         "--out", type=Path, default=None, help="output folder (default: runs/EXPERIMENT)"
@@ -268,10 +271,12 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
     algs = list(experiments.ALGORITHMS) if opts["algorithm"] == "both" else [opts["algorithm"]]
     seeds = list(range(opts["seed"], opts["seed"] + opts["seeds"]))
     backend = physics.resolve_backend(opts["backend"])
+    why = physics.choose_backend()[1] if opts["backend"] == "auto" else "asked for (--backend)"
     record = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}
     if main:
         io.write_json(out / CONFIG_FILE, record)
-    devices = args.devices if args.devices is not None else (1 if backend == "mujoco" else None)
+    callback = backend in ("mujoco", "warp")  # one host call per batch: one device
+    devices = args.devices if args.devices is not None else (1 if callback else None)
     if backend == "mjx":
         from cpgjax.physics import mjx
 
@@ -292,10 +297,10 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
         print(
             f"cpgjax: {what}; {', '.join(algs)}; {len(seeds)} seed(s); "
             f"{g_total} generations of {steps} steps; "
-            f"backend {backend} on {jax.devices()[0].device_kind}; "
             f"{len(configs)} run(s) trained together",
             flush=True,
         )
+        print(f"backend: {backend} on {jax.devices()[0].device_kind} ({why})", flush=True)
     t_start = time.perf_counter()
     results = runner.run_group(
         configs,
@@ -314,18 +319,24 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
     for name in names:
         sub = out if len(names) == 1 else out / name
         mine = {r.config.algorithm: r for r in results if r.config.experiment == name}
-        _write_outputs(sub, name, mine, dict(record, experiment=name), opts, train_seconds)
+        _write_outputs(sub, name, mine, dict(record, experiment=name), opts, train_seconds, why)
     return out
 
 
 def _write_outputs(
-    out: Path, name: str, results: dict, record: dict, opts: dict, train_seconds: float
+    out: Path,
+    name: str,
+    results: dict,
+    record: dict,
+    opts: dict,
+    train_seconds: float,
+    backend_reason: str,
 ) -> None:
     """An experiment's folder: config, metrics, evaluation, parameters, curve, summary."""
     import jax
     import numpy as np
 
-    from cpgjax import evaluate, experiments, io, plots
+    from cpgjax import evaluate, experiments, io, physics, plots
 
     exp = experiments.get(name)
     out.mkdir(parents=True, exist_ok=True)
@@ -335,7 +346,8 @@ def _write_outputs(
     summary = {
         "experiment": name,
         "description": exp.description,
-        "backend": first.config.eval_config.backend,
+        "backend": physics.resolve_backend(first.config.eval_config.backend),
+        "backend_reason": backend_reason,
         "device": jax.devices()[0].device_kind,
         "seeds": first.seeds,
         "generations": first.config.n_generations,

@@ -203,7 +203,7 @@ def finish(
     flags: wp.array(dtype=wp.int32),
 ):
     w = wp.tid()
-    total = float(0.0)  # NaN or inf in any entry makes the sum non-finite
+    total = float(0.0)  # noqa: UP018  (warp: a dynamic variable, mutable in the loops)
     for i in range(qpos.shape[1]):
         total += qpos[w, i] * 0.0
     for i in range(qvel.shape[1]):

@@ -1,0 +1,25 @@
+#!/usr/bin/env bash
+# One GPU call: versions, physics throughput of every engine by batch (the warp rows up to
+# the memory limit), then the paper grid on the default backend for as long as RUN_S allows
+# (interrupted with Ctrl-C's signal, so it checkpoints; the next call resumes it).
+# Usage on the device machine: bash benchmarks/gpu_warp.sh OUTDIR [RUN_TAR]
+set -u
+out=${1:-/tmp/out}; mkdir -p "$out"
+export PYTHONUNBUFFERED=1
+nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$out/env.txt"
+python3 -c "import jax, mujoco, warp, importlib.metadata as m; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'mujoco-mjx', m.version('mujoco-mjx'), 'warp', warp.__version__)" 2>&1 | tee -a "$out/env.txt"
+if [ "${PHYSICS:-1}" = 1 ]; then
+  (cd benchmarks
+   timeout 200 python3 physics_throughput.py --engines "raw rollout" mujoco "raw mjwarp" warp "warp, episode graph" --batch 1200 16384 131072 --steps 100 --repeats 2
+   timeout 100 python3 physics_throughput.py --engines "raw mjwarp" warp --batch 524288 1048576 2097152 --steps 100 --repeats 1
+   timeout 150 python3 physics_throughput.py --engines mjx "mjx, its own line search" --batch 1200 16384 --steps 100 --repeats 1
+  ) 2>&1 | grep -v "^Module" | tee "$out/physics.txt"
+fi
+if [ "${RUN_S:-0}" -gt 0 ]; then
+  run=/tmp/runs; resume=""
+  if [ -n "${2:-}" ] && [ -f "$2" ]; then mkdir -p "$run" && tar -xf "$2" -C "$run" && resume="--resume"; fi
+  start=$(date +%s)
+  timeout -s INT "$RUN_S" python3 -m cpgjax.run all --seeds "${SEEDS:-10}" --out "$run" $resume 2>&1 | grep -v "^Module" | tr '\r' '\n' | grep -v "^\s*$" | tail -n 60 | tee "$out/grid.txt"
+  echo "call wall s $(( $(date +%s) - start ))" | tee -a "$out/grid.txt"
+  tar -cf "$out/run.tar" -C "$run" .
+fi
