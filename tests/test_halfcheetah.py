@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cpgjax import halfcheetah as hc
-from cpgjax import physics, rbfn
+from cpgjax import rbfn
 from cpgjax.physics import mujoco_c
 
 
@@ -147,10 +147,6 @@ def test_callable_under_jit_vmap_scan_with_one_batched_call(monkeypatch):
     assert np.isclose(float(total), float(np.asarray(r).sum()), rtol=1e-5)
 
 
-def test_auto_backend_on_cpu():
-    assert physics.resolve_backend("auto") == "mujoco"
-
-
 @pytest.mark.parametrize(
     "acts,qp,qv,word",
     [
@@ -172,7 +168,7 @@ def test_non_finite_actions_and_unknown_backend():
         ValueError, match=r"actions has a non-finite entry nan at index \(0, 2, 1\)"
     ):
         hc.episode_return(a, jnp.zeros((1, 9)), jnp.zeros((1, 9)))
-    with pytest.raises(ValueError, match="unknown backend 'gpu'; allowed: auto, mujoco, mjx"):
+    with pytest.raises(ValueError, match="unknown backend .gpu.; allowed: auto, mujoco, warp, mjx"):
         hc.episode_return(jnp.zeros((1, 5, 6)), jnp.zeros((1, 9)), jnp.zeros((1, 9)), backend="gpu")
 
 

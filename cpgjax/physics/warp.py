@@ -39,7 +39,8 @@ import warp as wp
 
 from cpgjax.physics import Morphology
 
-wp.config.quiet = True  # before anything initialises warp
+wp.config.quiet = True  # no start-up banner or per-module load timings on the terminal
+wp.config.log_level = wp.LOG_WARNING
 
 with contextlib.redirect_stdout(io.StringIO()):
     import mujoco.mjx.third_party.mujoco_warp as mjw

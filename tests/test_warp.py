@@ -1,0 +1,123 @@
+"""The ``warp`` backend (MuJoCo Warp, here on the CPU), ``auto``'s choice, MJX's line search."""
+
+import logging
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from cpgjax import cpg, physics, rbfn, runner, trainer
+from cpgjax import halfcheetah as hc
+
+pw = pytest.importorskip("cpgjax.physics.warp", reason="warp-lang is not installed")
+
+
+def controllers(n, t, key=3, init_mean=-1.0):
+    """Actions of random CPG-RBFN controllers on every CPG set, and reset states."""
+    keys = jax.random.split(jax.random.key(key), n)
+    sig = cpg.batch_signal(keys, cpg.set_table(), jnp.arange(n) % 3, t)
+    cfg = rbfn.RBFNConfig(init_mean=init_mean)
+    acts = jax.vmap(lambda p, s: rbfn.actions(p, s, cfg))(
+        jax.vmap(lambda k: rbfn.init(k, cfg))(keys), sig
+    )
+    qp, qv = hc.reset_state(keys)
+    return acts, qp, qv
+
+
+def test_buffer_sizes_of_half_cheetah_by_hand():
+    # only the floor has conaffinity: 8 capsule-plane pairs, at most 2 contacts each; a
+    # pyramidal condim-3 contact has 4 rows, and 6 of the 9 joints are limited
+    assert pw.buffer_sizes(hc.HALF_CHEETAH.model()) == (8 * 2, 8 * 2 * 4 + 6)
+
+
+def test_warp_matches_the_c_engine_over_100_steps():
+    # the trainer's initial controllers (weights N(-1, 1)) on every CPG set
+    acts, qp, qv = controllers(12, 100)
+    c = np.asarray(hc.episode_return(acts, qp, qv, backend="mujoco"))
+    w = np.asarray(jax.jit(lambda *x: hc.episode_return(*x, backend="warp"))(acts, qp, qv))
+    assert w.dtype == c.dtype and np.all(np.isfinite(w))
+    # float32 physics against float64.  Some gaits amplify round-off: the C engine itself
+    # moves that far when its start state is nudged by float32's resolution (1e-7).
+    chaos = np.abs(np.asarray(hc.episode_return(acts, qp * (1 + 1e-7), qv, backend="mujoco")) - c)
+    assert np.all(np.abs(w - c) <= 1e-3 * np.abs(c) + 0.02 + 5 * chaos), (w, c, chaos)
+    assert np.median(np.abs(w - c) / np.abs(c)) < 1e-4
+    # a second call reuses the captured episodes and computes the same numbers
+    again = np.asarray(jax.jit(lambda *x: hc.episode_return(*x, backend="warp"))(acts, qp, qv))
+    np.testing.assert_array_equal(w, again)
+
+
+def test_warp_under_vmap_is_one_batch():
+    acts, qp, qv = controllers(6, 20)
+    f = jax.jit(jax.vmap(lambda a, p, v: hc.episode_return(a, p, v, backend="warp")))
+    r = np.asarray(f(acts.reshape(2, 3, 20, 6), qp.reshape(2, 3, 9), qv.reshape(2, 3, 9)))
+    flat = np.asarray(jax.jit(lambda *x: hc.episode_return(*x, backend="warp"))(acts, qp, qv))
+    np.testing.assert_array_equal(r.reshape(-1), flat)
+
+
+def test_diverged_and_overflowed_episodes_are_nan(monkeypatch, caplog):
+    a = jnp.zeros((2, 5, 6))
+    qv = jnp.zeros((2, 9)).at[0].set(1e30)  # the first blows up, the second is fine
+    f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="warp"))
+    r = np.asarray(f(a, jnp.zeros((2, 9)), qv))
+    assert np.isnan(r[0]) and np.isfinite(r[1])
+
+    # buffers for one contact and one constraint row per world: a falling cheetah needs more
+    acts, qp, qv = controllers(5, 30, key=4)
+    monkeypatch.setattr(pw, "buffer_sizes", lambda m: (1, 1))
+    monkeypatch.setattr(pw, "_WARNED", type(pw._WARNED)())
+    with caplog.at_level(logging.WARNING, logger="cpgjax.physics.warp"):
+        r = np.asarray(jax.jit(lambda *x: hc.episode_return(*x, backend="warp"))(acts, qp, qv))
+    assert np.all(np.isnan(r))
+    assert "overflowed in 5 episode(s)" in caplog.text
+
+
+def test_trainer_on_warp_resumes_exactly(tmp_path):
+    config = trainer.TrainConfig("nominal", "pibb", generations=4, steps=15, backend="warp")
+    whole = runner.run(config, [0], tmp_path / "a", progress=False, chunk=2)
+    with pytest.raises(runner.Interrupted):
+        runner.run(config, [0], tmp_path / "b", progress=False, chunk=2, stop_after=2)
+    resumed = runner.run(config, [0], tmp_path / "b", progress=False, chunk=2, resume=True)
+    np.testing.assert_array_equal(whole.best, resumed.best)
+    np.testing.assert_array_equal(whole.best_params, resumed.best_params)
+
+
+@pytest.mark.parametrize(
+    "platform,importable,expected",
+    [
+        ("cpu", True, "mujoco"),
+        ("cpu", False, "mujoco"),
+        ("gpu", True, "warp"),
+        ("gpu", False, "mujoco"),
+        ("tpu", False, "mjx"),
+    ],
+)
+def test_auto_picks_the_fastest_engine_measured(platform, importable, expected):
+    backend, why = physics.choose_backend(platform, lambda: importable)
+    assert backend == expected and why
+
+
+def test_auto_on_this_host_and_warp_without_warp_lang(monkeypatch):
+    assert physics.resolve_backend("auto") == physics.choose_backend()[0]
+    monkeypatch.setattr(physics, "_warp_importable", lambda: False)
+    with pytest.raises(ValueError, match="backend 'warp' needs the warp-lang package"):
+        physics.resolve_backend("warp")
+
+
+def test_mjx_while_linesearch_is_bit_identical_to_mjx_own():
+    from cpgjax.physics import mjx as pm
+
+    if not pm.linesearch_swap_supported():
+        pytest.skip(f"mujoco-mjx {pm._mjx_version()} is not one the swap was tested on")
+    acts, qp, qv = controllers(4, 12)
+    out = {}
+    for flag in (False, True):
+        pm.set_options(pm.MJXOptions(while_linesearch=flag))
+        try:
+            out[flag] = np.asarray(
+                jax.jit(lambda *x: pm.final_x(*x, hc.HALF_CHEETAH))(acts, qp, qv)
+            )
+        finally:
+            pm.set_options(pm.MJXOptions())
+    np.testing.assert_array_equal(out[True], out[False])
+    assert np.all(np.isfinite(out[True]))
