@@ -11,8 +11,10 @@ ends with exactly the results of an uninterrupted run.
 from __future__ import annotations
 
 import dataclasses
+import hashlib
 import json
 import logging
+import shutil
 import signal
 import time
 from pathlib import Path
@@ -99,14 +101,41 @@ def _manager(directory: Path):
     return ocp.CheckpointManager(directory.absolute(), options=opts)
 
 
+class NoCheckpoint(RunError):
+    """No complete checkpoint exists yet (the run stopped before its first one)."""
+
+
+def digest(state, history: dict) -> str:
+    """SHA-256 of every array of a checkpoint (dtype, shape and bytes, in tree order)."""
+    h = hashlib.sha256()
+    for leaf in jax.tree_util.tree_leaves((state, history)):
+        a = np.ascontiguousarray(np.asarray(leaf))
+        h.update(f"{a.dtype.str}{a.shape}".encode())
+        h.update(a.tobytes())
+    return h.hexdigest()
+
+
+def _clean_temporary(directory: Path) -> None:
+    """Remove what a kill during a checkpoint write left behind (never a finished step)."""
+    for p in directory.glob("*.orbax-checkpoint-tmp*"):
+        log.warning("removing an unfinished checkpoint write: %s", p)
+        shutil.rmtree(p, ignore_errors=True)
+
+
 def save_checkpoint(directory: Path, state, history: dict, meta: dict) -> None:
-    """Write one checkpoint (orbax writes it atomically: temp folder, then rename)."""
+    """Write one checkpoint with the digest of its arrays.
+
+    orbax writes it atomically (temp folder, then rename); the manager keeps the two
+    newest steps, and only steps that :func:`load_checkpoint` verified survive a resume,
+    so the rotation never deletes the last valid one.
+    """
     import orbax.checkpoint as ocp
 
     step = int(meta["generation"])
     mngr = _manager(directory)
     if step in mngr.all_steps():
         return
+    meta = dict(meta, digest=digest(state, history))
     mngr.save(
         step,
         args=ocp.args.Composite(
@@ -119,40 +148,74 @@ def save_checkpoint(directory: Path, state, history: dict, meta: dict) -> None:
     mngr.close()
 
 
-def load_checkpoint(directory: Path, abstract, fp: dict) -> tuple[Any, dict, dict]:
-    """The latest checkpoint ``(state, history, meta)``; ``abstract`` is the state's shapes.
-
-    RunError if it is missing, unreadable, or was written for another configuration.
-    """
+def _restore_step(mngr, step: int, abstract, fp: dict, directory: Path):
+    """``(state, history, meta)`` of one step, verified against its digest."""
     import orbax.checkpoint as ocp
 
+    meta = dict(mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
+    if meta.get("fingerprint") != fp:
+        raise RunError(
+            f"checkpoint in {directory} is from another configuration; "
+            "use a new --out or --force to start over"
+        )
+    r = mngr.restore(
+        step,
+        args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(abstract),
+            history=ocp.args.StandardRestore(),
+        ),
+    )
+    history = {k: np.asarray(v) for k, v in r["history"].items()}
+    if meta.get("digest") != digest(r["state"], history):
+        raise ValueError("its arrays do not match the digest written with them")
+    return r["state"], history, meta
+
+
+def load_checkpoint(directory: Path, abstract, fp: dict) -> tuple[Any, dict, dict]:
+    """The newest valid checkpoint ``(state, history, meta)``; ``abstract``: the state's shapes.
+
+    Every step is verified against the digest written with it.  A damaged newest step is
+    reported, removed and the next older one tried; :class:`NoCheckpoint` when no step
+    exists, RunError when every step is damaged or one is from another configuration.
+    """
     if not directory.exists():
-        raise RunError(f"no checkpoint to resume in {directory}")
+        raise NoCheckpoint(f"no checkpoint to resume in {directory}")
+    _clean_temporary(directory)
     try:
         mngr = _manager(directory)
-        step = mngr.latest_step()
-        if step is None:
-            raise RunError(f"no checkpoint to resume in {directory}")
-        meta = mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"]
-        if dict(meta).get("fingerprint") != fp:
-            raise RunError(
-                f"checkpoint in {directory} is from another configuration; "
-                "use a new --out or --force to start over"
+        steps = sorted(mngr.all_steps(), reverse=True)
+    except Exception as e:  # orbax raises many types for damaged folders
+        raise RunError(f"checkpoints in {directory} are unreadable ({_first_line(e)})") from None
+    if not steps:
+        raise NoCheckpoint(f"no checkpoint to resume in {directory}")
+    problems = []
+    for step in steps:
+        try:
+            out = _restore_step(mngr, step, abstract, fp, directory)
+        except RunError:
+            raise
+        except Exception as e:
+            problems.append(f"step {step}: {_first_line(e)}")
+            log.warning("checkpoint step %d in %s is damaged (%s)", step, directory, problems[-1])
+            continue
+        for bad in steps[: steps.index(step)]:  # newer and damaged: never resumed, never kept
+            mngr.delete(bad)
+        if problems:
+            print(
+                f"cpgjax: the newest checkpoint was damaged ({'; '.join(problems)}); "
+                f"resuming from generation {step}",
+                flush=True,
             )
-        r = mngr.restore(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardRestore(abstract),
-                history=ocp.args.StandardRestore(),
-            ),
-        )
         mngr.close()
-    except RunError:
-        raise
-    except Exception as e:  # orbax raises many types for damaged files
-        msg = str(e).splitlines()[0][:200] if str(e) else type(e).__name__
-        raise RunError(f"checkpoint in {directory} is corrupted or unreadable ({msg})") from None
-    return r["state"], {k: np.asarray(v) for k, v in r["history"].items()}, dict(meta)
+        return out
+    raise RunError(
+        f"every checkpoint in {directory} is damaged ({'; '.join(problems)}); "
+        "pass --force to start over"
+    )
+
+
+def _first_line(e: BaseException) -> str:
+    return str(e).splitlines()[0][:200] if str(e) else type(e).__name__
 
 
 def run(config: trainer_lib.TrainConfig, seeds, checkpoint_dir: Path, **kw) -> RunResult:
@@ -172,12 +235,16 @@ def run_group(
     label: str | None = None,
     stop_after: int | None = None,
     devices: int | None = None,
+    on_ready=None,
 ) -> list[RunResult]:
     """Train several configurations together (:func:`cpgjax.trainer.make_group`).
 
     One checkpoint folder holds the whole group.  The seeds are split over this run's
     processes (:mod:`cpgjax.distributed`) and each process's block over ``devices``
-    local devices (default: all).  ``stop_after`` (generations) simulates an
+    local devices (default: all).  ``resume`` continues from the newest valid checkpoint
+    (from generation 0 when none was written yet).  ``on_ready()`` is called once the
+    checkpoint is verified, before any work: the CLI writes its config there, so a
+    refused resume changes nothing on disk.  ``stop_after`` (generations) simulates an
     interruption: it checkpoints and raises :class:`Interrupted` there (tests use it).
     Returns one :class:`RunResult` per configuration, in order.
     """
@@ -198,18 +265,29 @@ def run_group(
     best = np.zeros((n_members, len(seeds), 0), np.float32)
     mean = np.zeros((n_members, len(seeds), 0), np.float32)
     wall = np.zeros((0,), np.float64)
-    if not resume:
+    state = None
+    if resume:
+        abstract = jax.eval_shape(tr.init_keys, trainer_lib.seed_keys(seeds))
+        try:
+            state, hist, _ = load_checkpoint(checkpoint_dir, abstract, fp)
+        except NoCheckpoint as e:
+            if distributed.is_main():
+                print(
+                    f"cpgjax: {e} (the run stopped before its first); starting from generation 0",
+                    flush=True,
+                )
+        else:
+            state = jax.tree_util.tree_map(lambda x: x[block], state)
+            best, mean, wall = hist["best"], hist["mean"], hist["wall"]
+            if best.shape[-1] > total:
+                raise RunError(
+                    f"checkpoint in {checkpoint_dir} is at generation {best.shape[-1]}, past "
+                    f"the requested {total}; allowed: --generations >= {best.shape[-1]}"
+                )
+    if on_ready is not None:
+        on_ready()
+    if state is None:
         state = tr.init(local)
-    else:
-        abstract = jax.eval_shape(tr.init, np.asarray(seeds))
-        state, hist, _ = load_checkpoint(checkpoint_dir, abstract, fp)
-        state = jax.tree_util.tree_map(lambda x: x[block], state)
-        best, mean, wall = hist["best"], hist["mean"], hist["wall"]
-        if best.shape[-1] > total:
-            raise RunError(
-                f"checkpoint in {checkpoint_dir} is at generation {best.shape[-1]}, past the "
-                f"requested {total}; allowed: --generations >= {best.shape[-1]}"
-            )
     state = distributed.shard_seeds(state, devs)
     done = best.shape[-1]
     offset = float(wall[-1]) if len(wall) else 0.0
@@ -228,6 +306,7 @@ def run_group(
     bar = _bar(total, done, label, progress and distributed.is_main())
     t0 = time.perf_counter()
     chunks = 0
+    warned: set = set()
     with _CtrlC() as ctrl_c:
         while done < total:
             n = min(chunk, total - done)
@@ -243,6 +322,19 @@ def run_group(
             wall = np.concatenate([wall, per])
             done += n
             chunks += 1
+            for c, m in zip(configs, ms, strict=True):
+                dead = np.flatnonzero(np.all(np.isnan(m["best"]), axis=-1))
+                key = (c.experiment, c.algorithm)
+                if len(dead) and key not in warned:
+                    warned.add(key)
+                    log.warning(
+                        "%s/%s: every episode of seed(s) %s returned NaN in generations %d-%d "
+                        "(diverged physics or non-finite parameters); those seeds cannot recover",
+                        *key,
+                        [seeds[block][i] for i in dead],
+                        done - n + 1,
+                        done,
+                    )
             rate = n * sum(evals) * steps * len(seeds) / max(t_end - t_start, 1e-9)
             bar.update(n)
             bar.set_postfix_str(

@@ -2,7 +2,7 @@
 
 ``make_train(config)`` returns a :class:`Trainer` whose functions are all jitted:
 
-- ``init(seeds)`` -> :class:`TrainState` for a batch of integer seeds;
+- ``init(seeds)`` -> :class:`TrainState` for a batch of integer seeds in ``[0, 2**64)``;
 - ``run_chunk(state, n)`` -> ``(state, metrics)``: ``n`` generations for every seed
   in one compiled call (the chunked runner in :mod:`cpgjax.runner` loops over these);
 - ``train(seeds)`` -> ``(state, metrics)``: the whole run in one call (notebooks).
@@ -83,8 +83,22 @@ def build_algorithm(config: TrainConfig) -> Algorithm:
     return pibb.make(config.pibb, fitness, lambda k: init_theta(k))
 
 
-def _raw_key(seed) -> jax.Array:
-    return jax.random.key_data(jax.random.key(seed))
+SEED_LIMIT = 2**64
+"""Seeds are integers in ``[0, 2**64)``; each maps to its own key."""
+
+
+def seed_keys(seeds) -> np.ndarray:
+    """Raw threefry keys ``[S, 2]`` uint32 of integer seeds: ``[seed >> 32, seed & 0xffffffff]``.
+
+    This is ``jax.random.key(seed)`` for every seed (below 2**32 with or without x64),
+    computed on the host so that no seed wraps around in 32-bit arithmetic.
+    """
+    values = []
+    for s in np.ravel(np.asarray(seeds, dtype=object)):
+        if isinstance(s, float | np.floating) or not 0 <= int(s) < SEED_LIMIT:
+            raise ValueError(f"seed {s!r} is out of range; allowed: integers in [0, 2**64)")
+        values.append(int(s))
+    return np.array([[v >> 32, v & 0xFFFFFFFF] for v in values], np.uint32).reshape(-1, 2)
 
 
 def _generation_key(state: TrainState) -> jax.Array:
@@ -97,6 +111,7 @@ class Trainer(NamedTuple):
 
     config: TrainConfig
     algorithm: Algorithm
+    init_keys: Any  # (raw keys [S, 2] uint32, see seed_keys) -> TrainState
     init: Any  # (seeds [S] int) -> TrainState
     run_chunk: Any  # (TrainState, n static) -> (TrainState, Metrics [S, n])
     train: Any  # (seeds [S] int) -> (TrainState, Metrics [S, G])
@@ -111,6 +126,7 @@ class Group(NamedTuple):
 
     configs: tuple[TrainConfig, ...]
     algorithms: tuple[Algorithm, ...]
+    init_keys: Any  # (raw keys [S, 2] uint32, see seed_keys) -> tuple of TrainState
     init: Any  # (seeds [S] int) -> tuple of TrainState
     run_chunk: Any  # (states, n static) -> (states, tuple of Metrics [S, n])
     train: Any  # (seeds [S] int) -> (states, tuple of Metrics [S, G])
@@ -177,16 +193,17 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
 def _jitted(init_one, chunk_one, best_one, generations: int):
     """Seed-vmapped, jitted ``init``, ``run_chunk``, ``train``, ``best`` of per-seed functions."""
 
-    @jax.jit
+    init_keys = jax.jit(jax.vmap(init_one))
+
     def init(seeds):
-        return jax.vmap(init_one)(jax.vmap(_raw_key)(jnp.asarray(seeds, jnp.uint32)))
+        return init_keys(seed_keys(seeds))
 
     run_chunk = jax.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
 
     def train(seeds):
         return run_chunk(init(seeds), generations)
 
-    return init, run_chunk, train, jax.jit(jax.vmap(best_one))
+    return init_keys, init, run_chunk, train, jax.jit(jax.vmap(best_one))
 
 
 def make_group(configs) -> Group:

@@ -1,4 +1,3 @@
-import jax
 import numpy as np
 import pytest
 
@@ -100,12 +99,12 @@ def test_checkpoint_from_another_config_and_corruption(tmp_path):
         )
     with pytest.raises(runner.RunError, match="another configuration"):
         runner.run(c, [0, 1], tmp_path / "ck", progress=False, resume=True)
-    with pytest.raises(runner.RunError, match="no checkpoint"):
-        runner.run(c, [0], tmp_path / "missing", progress=False, resume=True)
+    with pytest.raises(runner.NoCheckpoint, match="no checkpoint"):
+        runner.load_checkpoint(tmp_path / "missing", None, {})
     for f in (tmp_path / "ck").rglob("*"):
         if f.is_file() and f.stat().st_size > 0:
             f.write_bytes(b"\x00garbage")
-    with pytest.raises(runner.RunError, match="corrupted or unreadable"):
+    with pytest.raises(runner.RunError, match="damaged|unreadable"):
         runner.run(c, [0], tmp_path / "ck", progress=False, resume=True)
 
 
@@ -116,7 +115,6 @@ def test_bad_train_config():
         trainer.TrainConfig("nominal", "cma")
     with pytest.raises(ValueError, match="generations=0"):
         trainer.TrainConfig("nominal", generations=0)
-    assert jax.default_backend() == "cpu"
 
 
 def test_group_equals_each_member_alone():
