@@ -74,9 +74,66 @@ def write_figure(path, fig) -> Path:
     return write_bytes(path, buf.getvalue())
 
 
+class BadFile(ValueError):
+    """A run file that is missing, truncated or not what cpgjax writes (one-line message)."""
+
+
 def read_json(path):
-    with open(path) as f:
-        return json.load(f)
+    """The JSON in ``path``; :class:`BadFile` naming the file when it cannot be read."""
+    try:
+        with open(path) as f:
+            return json.load(f)
+    except FileNotFoundError:
+        raise BadFile(f"{path} does not exist") from None
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise BadFile(f"{path} is not readable JSON ({e})") from None
+
+
+def read_csv(path, columns: dict) -> dict[str, list]:
+    """The columns of a CSV that :func:`write_csv` wrote, parsed strictly.
+
+    ``columns`` maps each expected header name to its type (``int``, ``float``, ``str``).
+    A missing or extra column, a row with the wrong number of fields, a value that does
+    not parse, or a file that does not end in a newline (cut mid-row, so its last number
+    may be cut short) is a :class:`BadFile` naming the file and line.
+    """
+    try:
+        text = Path(path).read_text()
+    except FileNotFoundError:
+        raise BadFile(f"{path} does not exist") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise BadFile(f"{path} is not readable ({e})") from None
+    if not text.endswith("\n"):
+        raise BadFile(f"{path} is truncated: line {text.count(chr(10)) + 1} has no end")
+    rows = list(csv.reader(io.StringIO(text)))
+    if not rows or rows[0] != list(columns):
+        raise BadFile(f"{path} line 1: header {rows[0] if rows else []} is not {list(columns)}")
+    out: dict[str, list] = {k: [] for k in columns}
+    for i, row in enumerate(rows[1:], start=2):
+        if len(row) != len(columns):
+            raise BadFile(f"{path} line {i}: {len(row)} fields, expected {len(columns)}")
+        for (name, kind), value in zip(columns.items(), row, strict=True):
+            try:
+                out[name].append(kind(value))
+            except ValueError:
+                raise BadFile(f"{path} line {i}: {name}={value!r} is not {kind.__name__}") from None
+    return out
+
+
+def read_npz(path, keys: tuple[str, ...]) -> dict[str, np.ndarray]:
+    """Arrays ``keys`` of an ``.npz``; :class:`BadFile` when it is missing, damaged or lacks one."""
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            missing = [k for k in keys if k not in z.files]
+            if missing:
+                raise BadFile(f"{path} lacks {', '.join(missing)}")
+            return {k: np.asarray(z[k]) for k in z.files}
+    except FileNotFoundError:
+        raise BadFile(f"{path} does not exist") from None
+    except BadFile:
+        raise
+    except Exception as e:  # zipfile, pickle and format errors of a damaged file
+        raise BadFile(f"{path} is damaged or not an .npz ({type(e).__name__}: {e})") from None
 
 
 def _clean(obj):

@@ -13,25 +13,10 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from cpgjax import io  # noqa: E402
+from cpgjax import io, stats  # noqa: E402
 
 LABELS = {"ea": "Evolutionary (Algorithm 1)", "pibb": "RL-PI$^{BB}$"}
 COLOURS = {"ea": "tab:blue", "pibb": "tab:orange"}
-T95 = {
-    1: 12.706,
-    2: 4.303,
-    3: 3.182,
-    4: 2.776,
-    5: 2.571,
-    6: 2.447,
-    7: 2.365,
-    8: 2.306,
-    9: 2.262,
-    10: 2.228,
-    15: 2.131,
-    20: 2.086,
-    30: 2.042,
-}
 
 
 def rolling_mean(x: np.ndarray, window: int) -> np.ndarray:
@@ -50,13 +35,6 @@ def rolling_mean(x: np.ndarray, window: int) -> np.ndarray:
         return np.where(k > 0, s / k, np.nan)
 
 
-def t95(n: int) -> float:
-    """Two-sided 95% Student-t quantile for ``n - 1`` degrees of freedom."""
-    dof = max(1, n - 1)
-    keys = sorted(T95)
-    return T95[max(k for k in keys if k <= dof)] if dof < 30 else 1.96
-
-
 def mean_and_band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Mean over seeds (axis 0) and a band: the 95% CI from 5 seeds on, else min-max."""
     m = np.nanmean(curves, axis=0)
@@ -65,7 +43,7 @@ def mean_and_band(curves: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarra
         return m, m, m
     if n < 5:  # a t-interval over 2-4 seeds is too wide to read; show the range
         return m, np.nanmin(curves, axis=0), np.nanmax(curves, axis=0)
-    half = t95(n) * np.nanstd(curves, axis=0, ddof=1) / np.sqrt(n)
+    half = stats.ci95(curves, axis=0)
     return m, m - half, m + half
 
 

@@ -36,7 +36,9 @@ def load_policy(run_dir: Path, algorithm: str, seed_index: int):
         if not p.exists():
             raise ValueError(f"{p} does not exist; expected a finished cpgjax run folder")
     cfg = io.read_json(cfg_path)
-    thetas = np.load(params_path)["theta"]
+    thetas = io.read_npz(params_path, ("theta",))["theta"]
+    if thetas.ndim != 2 or thetas.shape[0] < 1 or not np.issubdtype(thetas.dtype, np.floating):
+        raise io.BadFile(f"{params_path}: theta has shape {thetas.shape}; expected [seeds, D]")
     if not 0 <= seed_index < len(thetas):
         raise ValueError(
             f"--seed-index={seed_index} is out of range; allowed: 0..{len(thetas) - 1}"

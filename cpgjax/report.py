@@ -15,7 +15,6 @@
 from __future__ import annotations
 
 import argparse
-import csv
 import sys
 from pathlib import Path
 
@@ -40,18 +39,56 @@ PAPER = {
 SWEEP = (0.0, 0.025, 0.05, 0.1, 0.2)
 
 
+METRICS = {
+    "experiment": str,
+    "algorithm": str,
+    "seed": int,
+    "generation": int,
+    "best": float,
+    "mean": float,
+    "env_steps": int,
+    "wall_seconds": float,
+}
+
+
 def load_best(run_dir: Path) -> dict[str, np.ndarray]:
-    """``{algorithm: best[S, G]}`` from a run's metrics.csv."""
-    per: dict[str, dict[int, list[tuple[int, float]]]] = {}
-    with open(run_dir / "metrics.csv") as f:
-        for r in csv.DictReader(f):
-            per.setdefault(r["algorithm"], {}).setdefault(int(r["seed"]), []).append(
-                (int(r["generation"]), float(r["best"]) if r["best"] != "nan" else np.nan)
-            )
+    """``{algorithm: best[S, G]}`` from a run's metrics.csv (strictly parsed, complete)."""
+    from cpgjax import io
+
+    path = run_dir / "metrics.csv"
+    cols = io.read_csv(path, METRICS)
+    per: dict[str, dict[int, dict[int, float]]] = {}
+    for alg, seed, g, b in zip(
+        cols["algorithm"], cols["seed"], cols["generation"], cols["best"], strict=True
+    ):
+        per.setdefault(alg, {}).setdefault(seed, {})[g] = b
     out = {}
     for alg, seeds in per.items():
-        out[alg] = np.array([[b for _, b in sorted(v)] for _, v in sorted(seeds.items())])
+        lengths = {len(v) for v in seeds.values()}
+        for seed, v in seeds.items():
+            if sorted(v) != list(range(1, len(v) + 1)) or len(lengths) != 1:
+                raise io.BadFile(
+                    f"{path}: {alg} seed {seed} has generations {min(v)}..{max(v)} of "
+                    f"{max(lengths)}; expected 1..{max(lengths)} for every seed"
+                )
+        out[alg] = np.array([[v[g] for g in sorted(v)] for _, v in sorted(seeds.items())])
     return out
+
+
+def _window(run_dir: Path) -> int:
+    """The rolling-mean window the run was made with (its config.json; 20 before it was kept)."""
+    from cpgjax import io
+
+    path = run_dir / "config.json"
+    w = io.read_json(path).get("window", 20) if path.exists() else 20
+    if not isinstance(w, int) or w < 1:
+        raise io.BadFile(f"{path}: window={w!r} is not a positive integer")
+    return w
+
+
+def _num(x, fmt: str = ".0f") -> str:
+    """A number of a summary (``null`` is how cpgjax writes NaN) for a table."""
+    return "nan" if x is None else format(float(x), fmt)
 
 
 def signal_figures(out: Path) -> list[Path]:
@@ -94,7 +131,7 @@ def noise_sweep(runs: Path, levels=SWEEP, episodes: int = 5) -> dict:
             ec = experiments.get(exp_name).eval_config(alg, steps=_steps(d), backend="auto")
             rows = evaluate.assess(
                 ec,
-                jax.numpy.asarray(np.load(p)["theta"]),
+                jax.numpy.asarray(io.read_npz(p, ("theta",))["theta"]),
                 jax.random.key(7),
                 episodes=episodes,
                 noise_levels=levels,
@@ -137,14 +174,14 @@ def gait(runs: Path, out: Path) -> list[Path]:
 
 def write(runs: Path, out: Path, *, sweep: bool = True, render: bool = True) -> Path:
     """Write every figure and results.md; returns the path of results.md."""
-    from cpgjax import io, plots
+    from cpgjax import io, plots, stats
 
     out.mkdir(parents=True, exist_ok=True)
     signal_figures(out)
     lines = ["# cpgjax reproduction results", ""]
     meta = None
     table = [
-        "| experiment | algorithm | seeds | final best (rolling mean 20), mean ± 95% CI "
+        "| experiment | algorithm | seeds | final best (rolling mean), mean ± 95% CI "
         "| per seed | paper |",
         "|---|---|---|---|---|---|",
     ]
@@ -156,18 +193,17 @@ def write(runs: Path, out: Path, *, sweep: bool = True, render: bool = True) -> 
         summary = io.read_json(d / "summary.json")
         meta = meta or summary
         curves = load_best(d)
-        plots.reward_curve(out / f"{fig}_{exp}.png", curves, f"{exp}: {summary['description']}")
+        window = _window(d)
+        plots.reward_curve(
+            out / f"{fig}_{exp}.png", curves, f"{exp}: {summary['description']}", window=window
+        )
         for alg, best in curves.items():
-            final = plots.rolling_mean(best, 20)[:, -1]
-            ci = (
-                plots.t95(len(final)) * np.nanstd(final, ddof=1) / np.sqrt(len(final))
-                if len(final) > 1
-                else float("nan")
-            )
+            final = plots.rolling_mean(best, window)[:, -1]
+            f = stats.summary(final)
             per = ", ".join(f"{x:.0f}" for x in final)
             table.append(
-                f"| {exp} | {alg} | {len(final)} | {np.nanmean(final):.0f} ± {ci:.0f} "
-                f"| {per} | {PAPER.get((exp, alg), '')} |"
+                f"| {exp} | {alg} | {f['n']} of {len(final)} (window {window}) | "
+                f"{f['mean']:.0f} ± {f['ci95']:.0f} | {per} | {PAPER.get((exp, alg), '')} |"
             )
             if exp.startswith("alternating"):
                 for row in summary["algorithms"][alg]["evaluation"]:
@@ -190,8 +226,8 @@ def write(runs: Path, out: Path, *, sweep: bool = True, render: bool = True) -> 
             "|---|---|---|---|---|---|",
         ]
         lines += [
-            f"| {e} | {a} | {r['cpg_set']} | {r['noise_sigma']:.2f} | "
-            f"{r['mean_return']:.0f} | {r['mean_velocity']:.2f} |"
+            f"| {e} | {a} | {r['cpg_set']} | {_num(r['noise_sigma'], '.2f')} | "
+            f"{_num(r['mean_return'])} | {_num(r['mean_velocity'], '.2f')} |"
             for e, a, r in velocity
         ]
         lines.append("")
@@ -208,7 +244,7 @@ def write(runs: Path, out: Path, *, sweep: bool = True, render: bool = True) -> 
                 "|---|" + "---|" * len(SWEEP),
             ]
             lines += [
-                f"| {k} | " + " | ".join(f"{v[str(s)]:.0f}" for s in SWEEP) + " |"
+                f"| {k} | " + " | ".join(_num(v[str(s)]) for s in SWEEP) + " |"
                 for k, v in res.items()
             ]
             lines.append("")
@@ -235,12 +271,25 @@ def main(argv=None) -> int:
             file=sys.stderr,
         )
         return 2
-    path = write(
-        args.runs,
-        args.out or args.runs / "report",
-        sweep=not args.no_sweep,
-        render=not args.no_render,
-    )
+    from cpgjax import io
+
+    try:
+        path = write(
+            args.runs,
+            args.out or args.runs / "report",
+            sweep=not args.no_sweep,
+            render=not args.no_render,
+        )
+    except (io.BadFile, KeyError, TypeError) as e:
+        what = f"a run file lacks {e}" if isinstance(e, KeyError) else str(e)
+        print(f"cpgjax.report: error: {what}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"cpgjax.report: error: {e.strerror or e}: {e.filename}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print("\ncpgjax.report: interrupted", file=sys.stderr)
+        return 130
     print(f"report: {path}")
     return 0
 

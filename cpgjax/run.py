@@ -215,7 +215,85 @@ def _options(args: argparse.Namespace) -> dict:
     if solver and backend != "mjx":
         flag = "--" + solver[0].replace("_", "-")
         raise UsageError(f"{flag} applies to the mjx backend only; the backend is {backend}")
+    if opts["seed"] + opts["seeds"] > SEED_LIMIT:
+        raise UsageError(
+            f"--seed={opts['seed']} with --seeds={opts['seeds']} runs past seed 2**64 - 1; "
+            f"allowed: --seed + --seeds <= 2**64"
+        )
+    for name, high in [("generations", MAX_GENERATIONS), ("steps", MAX_STEPS)]:
+        if opts[name] is not None and opts[name] > high:
+            raise UsageError(f"--{name}={opts[name]} is out of range; allowed: <= {high:,}")
+    if args.devices is not None:
+        if backend in ("mujoco", "warp") and args.devices != 1:
+            raise UsageError(
+                f"--devices={args.devices} is for the mjx backend; the {backend} backend "
+                "simulates each generation in one host call (on every core, or on one GPU): "
+                "allowed: --devices 1"
+            )
+    _check_out_writable(out)
     return opts
+
+
+SEED_LIMIT = 2**64
+MAX_GENERATIONS = 1_000_000
+MAX_STEPS = 1_000_000
+BYTES_PER_EPISODE_STEP = 1024
+"""A generous bound on the memory one episode-step of a batch costs (signal, kernels, actions)."""
+
+
+def _check_out_writable(out: Path) -> None:
+    """UsageError unless ``out`` (or the folder it would be created in) is writable."""
+    import os
+
+    p = out
+    while not p.exists() and p != p.parent:
+        p = p.parent
+    if p.exists() and not (p.is_dir() and os.access(p, os.W_OK | os.X_OK)):
+        raise UsageError(f"--out {out} is not writable (no write permission on {p})")
+
+
+def _memory_limit_bytes() -> tuple[float, str]:
+    """What one batch may use: the accelerator's memory, else the host's RAM."""
+    import os
+
+    import jax
+
+    stats = jax.devices()[0].memory_stats() or {}
+    if stats.get("bytes_limit"):
+        return float(stats["bytes_limit"]), "device memory"
+    return float(os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")), "memory"
+
+
+def _check_request(opts: dict, configs: list, algorithms: list) -> None:
+    """UsageError when a generation's batch, the final evaluation or the run cannot fit."""
+    from cpgjax import cpg
+
+    steps, seeds = configs[0].eval_config.steps, opts["seeds"]
+    limit, what = _memory_limit_bytes()
+    per_seed = sum(a.evaluations_per_step for a in algorithms)
+    checks = [
+        ("--seeds", seeds, per_seed, "episodes per generation"),
+        (
+            "--eval-episodes",
+            opts["eval_episodes"],
+            seeds * len(cpg.SET_NAMES),
+            "evaluation episodes",
+        ),
+    ]
+    for flag, value, per_unit, name in checks:
+        need = value * per_unit * steps * BYTES_PER_EPISODE_STEP
+        if need > 0.8 * limit:
+            most = max(int(0.8 * limit // (per_unit * steps * BYTES_PER_EPISODE_STEP)), 0)
+            raise UsageError(
+                f"{flag}={value} asks for {value * per_unit:,} {name} of {steps} steps, about "
+                f"{need / 1e9:,.0f} GB; this machine has {limit / 1e9:,.0f} GB of {what}; "
+                f"allowed: {flag} <= {most:,} at --steps {steps}"
+            )
+    generations = configs[0].n_generations
+    if opts["window"] > generations:
+        raise UsageError(
+            f"--window={opts['window']} is longer than the run; allowed: 1..{generations}"
+        )
 
 
 def _prepare_out(out: Path, resume: bool, force: bool) -> None:
@@ -264,17 +342,11 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
     opts = _options(args)
     out: Path = opts["out"]
     main = distributed.is_main()
-    if main:
-        _prepare_out(out, args.resume, args.force)
-    distributed.barrier("prepared")
-
     algs = list(experiments.ALGORITHMS) if opts["algorithm"] == "both" else [opts["algorithm"]]
     seeds = list(range(opts["seed"], opts["seed"] + opts["seeds"]))
     backend = physics.resolve_backend(opts["backend"])
     why = physics.choose_backend()[1] if opts["backend"] == "auto" else "asked for (--backend)"
     record = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}
-    if main:
-        io.write_json(out / CONFIG_FILE, record)
     callback = backend in ("mujoco", "warp")  # one host call per batch: one device
     devices = args.devices if args.devices is not None else (1 if callback else None)
     if backend == "mjx":
@@ -287,6 +359,18 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
         for name in names
         for a in algs
     ]
+    _check_request(opts, configs, [trainer.build_algorithm(c) for c in configs])
+    block = distributed.local_block(len(seeds))
+    distributed.devices_for(block.stop - block.start, devices)
+    # everything is checked: only now is the output folder touched
+    if main:
+        _prepare_out(out, args.resume, args.force)
+    distributed.barrier("prepared")
+
+    def write_config():  # once the checkpoint is verified: a refused resume changes nothing
+        if main:
+            io.write_json(out / CONFIG_FILE, record)
+
     g_total, steps = configs[0].n_generations, configs[0].eval_config.steps
     if main:
         what = (
@@ -306,11 +390,12 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
         configs,
         seeds,
         out / "checkpoints",
-        resume=args.resume and (out / "checkpoints").exists(),
+        resume=args.resume,
         chunk=opts["chunk"],
         checkpoint_every=opts["checkpoint_every"],
         progress=not args.quiet,
         devices=devices,
+        on_ready=write_config,
     )
     train_seconds = time.perf_counter() - t_start
     if not main:
@@ -336,7 +421,7 @@ def _write_outputs(
     import jax
     import numpy as np
 
-    from cpgjax import evaluate, experiments, io, physics, plots
+    from cpgjax import evaluate, experiments, io, physics, plots, stats
 
     exp = experiments.get(name)
     out.mkdir(parents=True, exist_ok=True)
@@ -370,11 +455,7 @@ def _write_outputs(
         final = plots.rolling_mean(r.best, opts["window"])[:, -1]
         summary["algorithms"][a] = {
             "learn_centres": ec.network.learn_centres,
-            "final_best_rolling_mean": {
-                "mean": float(np.nanmean(final)),
-                "ci95": _ci(final),
-                "per_seed": final.tolist(),
-            },
+            "final_best_rolling_mean": dict(stats.summary(final), per_seed=final.tolist()),
             "final_generation_best": r.best[:, -1].tolist(),
             "wall_seconds": float(r.wall[-1]) if len(r.wall) else 0.0,
             "env_steps_per_seed": int(r.env_steps[-1]),
@@ -402,23 +483,11 @@ def _write_outputs(
         f = s["final_best_rolling_mean"]
         print(
             f"{a}: final best (rolling mean {opts['window']}) {f['mean']:.1f} ± {f['ci95']:.1f} "
-            f"(95% CI over {len(first.seeds)} seeds)"
+            f"(95% CI over {f['n']} seeds)"
         )
     print(f"figure:  {curve}")
     print(f"metrics: {out / 'metrics.csv'}")
     print(f"summary: {out / 'summary.json'}")
-
-
-def _ci(x) -> float:
-    import numpy as np
-
-    from cpgjax import plots
-
-    x = np.asarray(x, float)
-    x = x[np.isfinite(x)]
-    if len(x) < 2:
-        return float("nan")
-    return float(plots.t95(len(x)) * x.std(ddof=1) / np.sqrt(len(x)))
 
 
 def _write_metrics(out: Path, experiment: str, results: dict) -> None:
@@ -465,6 +534,10 @@ def main(argv=None) -> int:
     except (UsageError, RunError, ValueError) as e:
         print(f"cpgjax.run: error: {e}", file=sys.stderr)
         return 2
+    except OSError as e:  # a folder or file the run cannot write (disk full, permissions)
+        where = f": {e.filename}" if getattr(e, "filename", None) else ""
+        print(f"cpgjax.run: error: {e.strerror or e}{where}", file=sys.stderr)
+        return 2
     except Interrupted as e:
         print(f"\ncpgjax.run: interrupted: {e}; continue with --resume", file=sys.stderr)
         return 130
@@ -476,5 +549,22 @@ def main(argv=None) -> int:
         return 130
 
 
+def console_main() -> None:
+    """The ``cpgjax`` script and ``python -m cpgjax.run``: exit with :func:`main`'s code.
+
+    After Ctrl-C the process ends at once (``os._exit``): the checkpoint and every output
+    are already on disk, and tearing the interpreter down while XLA's threads and the
+    physics engine's callbacks are still in flight can crash it.
+    """
+    import os
+
+    code = main()
+    if code == 130:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(130)
+    sys.exit(code)
+
+
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()
