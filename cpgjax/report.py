@@ -119,7 +119,7 @@ def noise_sweep(runs: Path, levels=SWEEP, episodes: int = 5) -> dict:
     """Return of the alternating and alternating_noisy policies under each noise level."""
     import jax
 
-    from cpgjax import evaluate, experiments
+    from cpgjax import evaluate, experiments, io
 
     res = {}
     for exp_name in ("alternating", "alternating_noisy"):
