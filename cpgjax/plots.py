@@ -22,6 +22,7 @@ COLOURS = {"ea": "tab:blue", "pibb": "tab:orange"}
 def rolling_mean(x: np.ndarray, window: int) -> np.ndarray:
     """Trailing rolling mean along the last axis (shorter windows at the start), NaN-aware."""
     x = np.asarray(x, float)
+    window = int(min(window, max(x.shape[-1], 1)))  # a longer window is the whole run
     valid = np.isfinite(x)
     c = np.cumsum(np.where(valid, x, 0.0), axis=-1)
     n = np.cumsum(valid, axis=-1)

@@ -220,7 +220,11 @@ def _options(args: argparse.Namespace) -> dict:
             f"--seed={opts['seed']} with --seeds={opts['seeds']} runs past seed 2**64 - 1; "
             f"allowed: --seed + --seeds <= 2**64"
         )
-    for name, high in [("generations", MAX_GENERATIONS), ("steps", MAX_STEPS)]:
+    for name, high in [
+        ("generations", MAX_GENERATIONS),
+        ("steps", MAX_STEPS),
+        ("window", MAX_GENERATIONS),
+    ]:
         if opts[name] is not None and opts[name] > high:
             raise UsageError(f"--{name}={opts[name]} is out of range; allowed: <= {high:,}")
     if args.devices is not None:
@@ -289,11 +293,6 @@ def _check_request(opts: dict, configs: list, algorithms: list) -> None:
                 f"{need / 1e9:,.0f} GB; this machine has {limit / 1e9:,.0f} GB of {what}; "
                 f"allowed: {flag} <= {most:,} at --steps {steps}"
             )
-    generations = configs[0].n_generations
-    if opts["window"] > generations:
-        raise UsageError(
-            f"--window={opts['window']} is longer than the run; allowed: 1..{generations}"
-        )
 
 
 def _prepare_out(out: Path, resume: bool, force: bool) -> None:
@@ -343,7 +342,6 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
     out: Path = opts["out"]
     main = distributed.is_main()
     algs = list(experiments.ALGORITHMS) if opts["algorithm"] == "both" else [opts["algorithm"]]
-    seeds = list(range(opts["seed"], opts["seed"] + opts["seeds"]))
     backend = physics.resolve_backend(opts["backend"])
     why = physics.choose_backend()[1] if opts["backend"] == "auto" else "asked for (--backend)"
     record = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}
@@ -360,6 +358,7 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
         for a in algs
     ]
     _check_request(opts, configs, [trainer.build_algorithm(c) for c in configs])
+    seeds = list(range(opts["seed"], opts["seed"] + opts["seeds"]))
     block = distributed.local_block(len(seeds))
     distributed.devices_for(block.stop - block.start, devices)
     # everything is checked: only now is the output folder touched

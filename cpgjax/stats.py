@@ -6,6 +6,8 @@ and the count says how many seeds remain.
 
 from __future__ import annotations
 
+import warnings
+
 import numpy as np
 from scipy import stats
 
@@ -18,7 +20,8 @@ def ci95(x, axis: int = 0) -> np.ndarray:
     x = np.asarray(x, float)
     ok = np.isfinite(x)
     n = ok.sum(axis=axis)
-    with np.errstate(invalid="ignore", divide="ignore"):
+    with np.errstate(invalid="ignore", divide="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # fewer than two values: NaN below
         sd = np.nanstd(np.where(ok, x, np.nan), axis=axis, ddof=1)
         half = stats.t.ppf(0.975, np.maximum(n - 1, 1)) * sd / np.sqrt(n)
     return np.where(n >= 2, half, np.nan)

@@ -1,6 +1,5 @@
 """The quickstart notebook runs top to bottom (small settings) and is stored without outputs."""
 
-import os
 from pathlib import Path
 
 import nbformat
@@ -26,4 +25,5 @@ def test_quickstart_executes(monkeypatch, tmp_path):
     ).execute()
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     assert "Gymnasium return" in text and "cpgjax return" in text
-    assert os.environ["CPGJAX_NB_STEPS"] == "40"
+    # the kernel took the small settings: both trainings ran exactly 3 generations
+    assert text.count(", 3 generations, final best per seed") == 2

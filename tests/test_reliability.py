@@ -1,0 +1,228 @@
+"""What a careful user runs into: damaged checkpoints and files, odd seeds, refused resumes.
+
+Each probe either gets one line and exit code 2, or a correct result.
+"""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+
+from cpgjax import replay, report, run, runner, stats, trainer
+
+TINY = ["--generations", "3", "--steps", "15", "--seeds", "1", "--eval-episodes", "1"]
+TINY += ["--quiet", "--backend", "mujoco", "--algorithm", "pibb"]
+
+
+def cli(*args):
+    return run.main([str(a) for a in args])
+
+
+def one_line_error(capsys, code, *words):
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err, err
+    for w in words:
+        assert w in err, err
+    return err
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    """A finished tiny run folder (copied by the tests that change it)."""
+    out = tmp_path_factory.mktemp("runs") / "alternating"
+    assert cli("alternating", *TINY, "--out", out) == 0
+    return out
+
+
+def copy_of(run_dir, tmp_path):
+    dst = tmp_path / run_dir.name
+    shutil.copytree(run_dir, dst)
+    return dst
+
+
+# -- checkpoints ----------------------------------------------------------------------
+
+
+def config(gens):
+    return trainer.TrainConfig("nominal", "pibb", generations=gens, steps=10, backend="mujoco")
+
+
+@pytest.mark.parametrize("target", ["data", "metadata", "digest"])
+def test_damaged_newest_checkpoint_falls_back_to_the_valid_one(tmp_path, capsys, target):
+    whole = runner.run(config(6), [0], tmp_path / "a", chunk=1, progress=False)
+    ck = tmp_path / "b"
+    runner.run(config(4), [0], ck, chunk=1, checkpoint_every=1, progress=False)
+    assert sorted(int(p.name) for p in ck.iterdir()) == [3, 4]
+    if target == "digest":  # arrays that decode fine but are not what was written
+        meta = ck / "4" / "meta" / "metadata"
+        m = json.loads(meta.read_text())
+        meta.write_text(json.dumps(dict(m, digest="0" * 64)))
+    else:  # flip a few bytes of step 4's largest array chunk, or of its metadata
+        files = (
+            (ck / "4" / "state").rglob("d/*")
+            if target == "data"
+            else [ck / "4" / "state" / "_METADATA"]
+        )
+        victim = max((p for p in files if p.is_file()), key=lambda p: p.stat().st_size)
+        raw = bytearray(victim.read_bytes())
+        for i in range(len(raw) // 2, len(raw) // 2 + 4):
+            raw[i] ^= 0xFF
+        victim.write_bytes(bytes(raw))
+    (ck / "5.orbax-checkpoint-tmp-1234").mkdir()  # what a kill during a write leaves
+    resumed = runner.run(config(6), [0], ck, chunk=1, progress=False, resume=True)
+    assert "resuming from generation 3" in capsys.readouterr().out
+    np.testing.assert_array_equal(resumed.best, whole.best)
+    np.testing.assert_array_equal(resumed.best_params, whole.best_params)
+    # the damaged step and the leftover write are gone; the valid step was never rotated out
+    assert sorted(p.name for p in ck.iterdir()) == ["3", "6"]
+
+
+def test_resume_before_the_first_checkpoint_starts_from_zero(tmp_path, capsys):
+    whole = runner.run(config(2), [0], tmp_path / "a", progress=False)
+    (tmp_path / "b" / "1.orbax-checkpoint-tmp-99").mkdir(parents=True)
+    resumed = runner.run(config(2), [0], tmp_path / "b", progress=False, resume=True)
+    assert "starting from generation 0" in capsys.readouterr().out
+    np.testing.assert_array_equal(resumed.best, whole.best)
+
+
+def test_digest_changes_with_one_bit():
+    state = {"a": np.arange(4, dtype=np.float32)}
+    flipped = {"a": state["a"].copy()}
+    flipped["a"].view(np.uint32)[2] ^= 1
+    assert runner.digest(state, {}) != runner.digest(flipped, {})
+    assert runner.digest(state, {}) == runner.digest({"a": state["a"].copy()}, {})
+
+
+# -- seeds ---------------------------------------------------------------------------------
+
+
+def test_every_seed_has_its_own_key():
+    keys = trainer.seed_keys([0, 1, 2**32, 2**40, 2**64 - 1])
+    assert len({tuple(k) for k in keys}) == 5
+    np.testing.assert_array_equal(keys[0], [0, 0])  # jax.random.key(0)'s data
+    with pytest.raises(ValueError, match=r"seed 18446744073709551616 is out of range"):
+        trainer.seed_keys([2**64])
+    with pytest.raises(ValueError, match="seed -1 is out of range"):
+        trainer.seed_keys([-1])
+
+
+@pytest.mark.parametrize(
+    "args,words",
+    [
+        (["--seed", 2**64], ["--seed=18446744073709551616", "2**64"]),
+        (["--seeds", 10**9], ["--seeds=1000000000", "allowed: --seeds <="]),
+        (["--steps", 10**9], ["--steps=1000000000 is out of range", "1,000,000"]),
+        (["--generations", 10**12], ["--generations=1000000000000 is out of range"]),
+        (["--eval-episodes", 10**9], ["--eval-episodes=1000000000", "allowed"]),
+        (["--window", 2**70], ["--window=1180591620717411303424 is out of range"]),
+        (["--devices", 2], ["--devices=2 is for the mjx backend", "allowed: --devices 1"]),
+    ],
+)
+def test_bad_values_are_refused_before_anything_is_written(tmp_path, capsys, args, words):
+    out = tmp_path / "run"
+    one_line_error(capsys, cli("nominal", *TINY, *args, "--out", out), *words)
+    assert not out.exists() or not any(out.iterdir())  # no stub left to block the retry
+    if args[0] == "--devices":  # the corrected command runs
+        assert cli("nominal", *TINY, "--out", out) == 0
+
+
+def test_out_that_cannot_be_written(tmp_path, capsys):
+    (tmp_path / "file").write_text("x")
+    one_line_error(
+        capsys, cli("nominal", *TINY, "--out", tmp_path / "file" / "run"), "not writable"
+    )
+
+
+# -- resume --------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    "args,word",
+    [
+        (["--steps", "20"], "another configuration"),
+        (["--seeds", "2"], "another configuration"),
+        (["--algorithm", "both"], "another configuration"),
+        (["--generations", "2"], "past the requested 2"),
+    ],
+)
+def test_refused_resume_changes_nothing(finished, tmp_path, capsys, args, word):
+    out = copy_of(finished, tmp_path)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    one_line_error(capsys, cli("alternating", "--resume", "--quiet", *args, "--out", out), word)
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert after == before
+    assert cli("alternating", "--resume", "--quiet", "--out", out) == 0  # still resumable
+
+
+def test_resume_without_checkpoints_says_so(finished, tmp_path, capsys):
+    out = copy_of(finished, tmp_path)
+    shutil.rmtree(out / "checkpoints")
+    assert cli("alternating", "--resume", "--quiet", "--out", out) == 0
+    assert "starting from generation 0" in capsys.readouterr().out
+
+
+# -- report and replay on damaged files ------------------------------------------------------
+
+
+def damage(path, how):
+    if how == "cut_row":
+        text = path.read_text()
+        path.write_text(text[: text.rindex("\n", 0, len(text) - 1) + 9])
+    elif how == "cut_number":
+        text = path.read_text()
+        path.write_text(text.rstrip("\n")[:-2])
+    elif how == "empty":
+        path.write_bytes(b"")
+    elif how == "garbled":
+        raw = bytearray(path.read_bytes())
+        raw[len(raw) // 3 : len(raw) // 3 + 64] = b"\xff" * 64
+        path.write_bytes(bytes(raw))
+    elif how == "truncated":
+        path.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+
+
+@pytest.mark.parametrize("how", ["cut_row", "cut_number", "empty"])
+def test_report_on_a_damaged_metrics_file(finished, tmp_path, capsys, how):
+    runs = tmp_path / "runs"
+    out = copy_of(finished, runs)
+    damage(out / "metrics.csv", how)
+    code = report.main([str(runs), "--no-sweep", "--no-render"])
+    one_line_error(capsys, code, "metrics.csv")
+
+
+def test_report_reads_null_as_nan_and_takes_the_run_window(finished, tmp_path):
+    runs = tmp_path / "runs"
+    out = copy_of(finished, runs)
+    s = json.loads((out / "summary.json").read_text())
+    s["algorithms"]["pibb"]["evaluation"][0]["mean_return"] = None
+    (out / "summary.json").write_text(json.dumps(s))
+    cfg = json.loads((out / "config.json").read_text())
+    (out / "config.json").write_text(json.dumps(dict(cfg, window=2)))
+    assert report.main([str(runs), "--no-sweep", "--no-render"]) == 0
+    text = (runs / "report" / "results.md").read_text()
+    assert "(window 2)" in text and "| nan |" in text
+
+
+@pytest.mark.parametrize("how", ["empty", "garbled", "truncated"])
+def test_replay_on_a_damaged_parameter_file(finished, tmp_path, capsys, how):
+    out = copy_of(finished, tmp_path)
+    damage(out / "best_params_pibb.npz", how)
+    code = replay.main([str(out), "--algorithm", "pibb"])
+    one_line_error(capsys, code, "best_params_pibb.npz")
+
+
+# -- statistics -----------------------------------------------------------------------------
+
+
+def test_confidence_interval_by_hand():
+    # sd of 1..5 is sqrt(2.5); t(0.975, 4) = 2.7764
+    assert stats.ci95([1, 2, 3, 4, 5]) == pytest.approx(2.7764 * np.sqrt(2.5) / np.sqrt(5), 1e-4)
+    # a NaN seed is left out of both the mean and the interval
+    s = stats.summary([1, 2, 3, 4, 5, np.nan])
+    assert s == {"mean": 3.0, "ci95": pytest.approx(float(stats.ci95([1, 2, 3, 4, 5]))), "n": 5}
+    # 31 seeds: t(0.975, 30) = 2.0423, not the normal 1.96
+    x = np.arange(31.0)
+    assert stats.ci95(x) == pytest.approx(2.0423 * x.std(ddof=1) / np.sqrt(31), 1e-4)
+    assert np.isnan(stats.ci95([1.0, np.nan]))
