@@ -5,14 +5,16 @@
 # Usage on the device machine: bash benchmarks/gpu_warp.sh OUTDIR [RUN_TAR]
 set -u
 out=${1:-/tmp/out}; mkdir -p "$out"
-export PYTHONUNBUFFERED=1
+export PYTHONUNBUFFERED=1 PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=egl
 nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$out/env.txt"
 python3 -c "import jax, mujoco, warp, importlib.metadata as m; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'mujoco-mjx', m.version('mujoco-mjx'), 'warp', warp.__version__)" 2>&1 | tee -a "$out/env.txt"
 if [ "${PHYSICS:-1}" = 1 ]; then
   (cd benchmarks
-   timeout 200 python3 physics_throughput.py --engines "raw rollout" mujoco "raw mjwarp" warp "warp, episode graph" --batch 1200 16384 131072 --steps 100 --repeats 2
-   timeout 100 python3 physics_throughput.py --engines "raw mjwarp" warp --batch 524288 1048576 2097152 --steps 100 --repeats 1
-   timeout 150 python3 physics_throughput.py --engines mjx "mjx, its own line search" --batch 1200 16384 --steps 100 --repeats 1
+   timeout 150 python3 physics_throughput.py --engines "raw mjwarp" warp --batch 1200 16384 131072 --steps 100 --repeats 2
+   timeout 60 python3 physics_throughput.py --engines "raw rollout" mujoco --batch 1200 16384 --steps 100 --repeats 1
+   timeout 60 python3 physics_throughput.py --engines "raw mjwarp" warp --batch 524288 1048576 --steps 100 --repeats 1
+   timeout 75 python3 physics_throughput.py --engines mjx "mjx, its own line search" --batch 1200 --steps 100 --repeats 1
+   timeout 60 python3 physics_throughput.py --engines "warp, episode graph" --batch 1200 16384 --steps 100 --repeats 2
   ) 2>&1 | grep -v "^Module" | tee "$out/physics.txt"
 fi
 if [ "${RUN_S:-0}" -gt 0 ]; then

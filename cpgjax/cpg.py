@@ -5,9 +5,13 @@ The oscillator is two neurons with the rotation-scaled weight matrix
 ``a(t+1) = W @ tanh(a(t))``.  The signal fed to the RBF layer is the activation ``a``
 itself (pre-tanh); with ``alpha = 1.1`` its amplitude is about 0.648.
 
-Every episode starts at a random phase: the oscillator is started at ``(0.2, 0)`` and
-warmed up for ``400 + U{1..400}`` steps.  Additive white Gaussian noise on the signal is
-drawn fresh every step and never feeds back into the oscillator state.
+An episode starts at a random phase: the oscillator is started at ``(0.2, 0)`` and
+warmed up for ``400 + U{1..400}`` steps; or, with ``fixed_phase``, at the first maximum of
+``a1`` after 401 steps (how the authors' code starts a new individual's first episode).
+Additive white Gaussian noise is drawn fresh every step and placed (``NOISE_PLACEMENTS``)
+either on the ``signal`` only, never fed back (the paper's text: noise on the CPG input
+signal), or in the oscillator ``state``, added to the activations that the next update
+reads, so the phase drifts (the authors' code).
 
 Everything here is a pure ``jax.numpy`` function of its arguments and runs under ``jit``
 and ``vmap``.  The parameter sets are indexed by integer so an experiment can draw a set
@@ -39,6 +43,8 @@ PARAMETER_SETS: dict[str, tuple[float, float]] = {
 A0 = (0.2, 0.0)
 WARMUP_MIN = 401
 WARMUP_MAX = 800
+NOISE_PLACEMENTS = ("signal", "state")
+_CYCLE_SEARCH = 64  # steps searched for the a1 maximum (longer than any period here)
 
 
 class Signal(NamedTuple):
@@ -137,20 +143,41 @@ def set_table(names: tuple[str, ...] = SET_NAMES) -> SetTable:
 def _episode(
     key: jax.Array,
     traj: jax.Array,
+    w: jax.Array,
     delay: jax.Array,
     length: int,
     noise_sigma: float | jax.Array,
     max_delay: int,
+    noise: str = "signal",
+    fixed_phase: bool | jax.Array = False,
 ) -> Signal:
-    """Cut one episode out of a trajectory ``traj[i] = a(i + 1)`` from ``a(0) = A0``."""
+    """Cut one episode out of a trajectory ``traj[i] = a(i + 1)`` from ``a(0) = A0``.
+
+    ``w`` is the oscillator's weight matrix (state noise steps the oscillator again).
+    """
     if max_delay >= WARMUP_MIN:
         raise ValueError(f"delay {max_delay} is out of range; allowed: < {WARMUP_MIN}")
+    if noise not in NOISE_PLACEMENTS:
+        raise ValueError(f"noise placement {noise!r}; allowed: {', '.join(NOISE_PLACEMENTS)}")
     k_warm, k_noise = jax.random.split(key)
-    n_warm = jax.random.randint(k_warm, (), WARMUP_MIN, WARMUP_MAX + 1)
+    n_random = jax.random.randint(k_warm, (), WARMUP_MIN, WARMUP_MAX + 1)
+    cycle = jax.lax.dynamic_slice_in_dim(traj[:, 0], WARMUP_MIN, _CYCLE_SEARCH)
+    n_fixed = WARMUP_MIN + jnp.argmax(cycle)  # first sample a(n + 1) at the a1 maximum
+    n_warm = jnp.where(fixed_phase, n_fixed, n_random)
     # window[j] = a(n_warm - max_delay + j + 1); the episode's first sample is a(n_warm + 1)
-    window = jax.lax.dynamic_slice_in_dim(traj, n_warm - max_delay, length + max_delay)
-    noise = jax.random.normal(k_noise, window.shape, window.dtype)
-    window = window + jnp.asarray(noise_sigma, window.dtype) * noise  # never fed back
+    start = n_warm - max_delay
+    sigma = jnp.asarray(noise_sigma, traj.dtype)
+    noise_draws = jax.random.normal(k_noise, (length + max_delay, 2), traj.dtype)
+    if noise == "signal":
+        window = jax.lax.dynamic_slice_in_dim(traj, start, length + max_delay)
+        window = window + sigma * noise_draws  # never fed back
+    else:
+
+        def body(a, n):
+            a = step(a, w) + sigma * n  # the next update reads the noisy activation
+            return a, a
+
+        _, window = jax.lax.scan(body, traj[start - 1], noise_draws)
     current = window[max_delay:]
     delayed = jax.lax.dynamic_slice_in_dim(window, max_delay - delay, length)
     return Signal(current, delayed)
@@ -164,15 +191,19 @@ def signal(
     length: int,
     noise_sigma: float | jax.Array = 0.0,
     max_delay: int | None = None,
+    noise: str = "signal",
+    fixed_phase: bool | jax.Array = False,
 ) -> Signal:
-    """The signal of one episode: random warm-up, then ``length`` steps (plus noise).
+    """The signal of one episode: warm-up (random, or ``fixed_phase``), then ``length`` steps.
 
-    ``delay`` may be traced; ``max_delay`` (static, default ``delay``) bounds it.
+    ``delay`` may be traced; ``max_delay`` (static, default ``delay``) bounds it.  ``noise``
+    places the noise on the ``signal`` or in the oscillator ``state``.
     """
     if max_delay is None:
         max_delay = int(delay)
     traj = trajectory(phi, alpha, WARMUP_MAX + length)
-    return _episode(key, traj, delay, length, noise_sigma, max_delay)
+    w = weight_matrix(phi, alpha)
+    return _episode(key, traj, w, delay, length, noise_sigma, max_delay, noise, fixed_phase)
 
 
 def set_signal(
@@ -181,9 +212,19 @@ def set_signal(
     set_index: jax.Array,
     length: int,
     noise_sigma: float | jax.Array = 0.0,
+    noise: str = "signal",
+    fixed_phase: bool | jax.Array = False,
 ) -> Signal:
     """``signal`` for the parameter set ``table[set_index]``."""
-    batch = batch_signal(key[None], table, jnp.asarray(set_index)[None], length, noise_sigma)
+    batch = batch_signal(
+        key[None],
+        table,
+        jnp.asarray(set_index)[None],
+        length,
+        noise_sigma,
+        noise,
+        jnp.asarray(fixed_phase)[None],
+    )
     return jax.tree_util.tree_map(lambda x: x[0], batch)
 
 
@@ -193,14 +234,22 @@ def batch_signal(
     set_index: jax.Array,
     length: int,
     noise_sigma: float | jax.Array = 0.0,
+    noise: str = "signal",
+    fixed_phase: jax.Array | None = None,
 ) -> Signal:
     """Signals for a batch of keys ``[B]`` and set indices ``[B]``: ``[B, T, 2]`` each.
 
     The noiseless trajectory of each set is computed once for the whole batch; episodes
-    differ only in their warm-up length (phase) and noise.
+    differ in their warm-up length (phase) and noise.  ``fixed_phase[B]`` (default all
+    False) starts those episodes at the a1 maximum.
     """
     trajs = jax.vmap(lambda p, a: trajectory(p, a, WARMUP_MAX + length))(table.phi, table.alpha)
+    ws = jax.vmap(weight_matrix)(table.phi, table.alpha)
     delays = jnp.asarray(table.delay)
+    if fixed_phase is None:
+        fixed_phase = jnp.zeros(keys.shape[:1], bool)
     return jax.vmap(
-        lambda k, i: _episode(k, trajs[i], delays[i], length, noise_sigma, table.max_delay)
-    )(keys, set_index)
+        lambda k, i, f: _episode(
+            k, trajs[i], ws[i], delays[i], length, noise_sigma, table.max_delay, noise, f
+        )
+    )(keys, set_index, fixed_phase)

@@ -2,8 +2,10 @@
 
 This is where the controller meets the environment (paper Sec. III.E, IV.C).  Every
 evaluation draws, from its own key, its CPG parameter set (one of ``cpg_sets``, uniformly:
-the alternating experiments), its warm-up phase, its signal noise and its Gymnasium
-reset state.  A batch of N flat parameter vectors becomes N episodes simulated in one
+the alternating experiments; or the set the algorithm says the candidate keeps), its
+warm-up phase (random; with ``start_phase="fixed"`` a new candidate starts at the a1
+maximum), its noise (on the signal or in the oscillator state: ``noise_placement``) and
+its Gymnasium reset state.  A batch of N flat parameter vectors becomes N episodes simulated in one
 batched physics call.  Fitness is the episode return: higher is better.
 """
 
@@ -19,6 +21,8 @@ from jax.flatten_util import ravel_pytree
 from cpgjax import cpg, physics, rbfn
 from cpgjax.halfcheetah import HALF_CHEETAH
 
+START_PHASES = ("random", "fixed")
+
 
 @dataclasses.dataclass(frozen=True)
 class EvalConfig:
@@ -30,8 +34,19 @@ class EvalConfig:
     network: rbfn.RBFNConfig = rbfn.RBFNConfig()
     backend: str = "auto"
     morph: physics.Morphology = HALF_CHEETAH
+    noise_placement: str = "signal"  # or "state" (see cpgjax.cpg)
+    start_phase: str = "random"  # or "fixed": a new candidate's episode starts at the a1 max
 
     def __post_init__(self):
+        if self.noise_placement not in cpg.NOISE_PLACEMENTS:
+            raise ValueError(
+                f"noise placement {self.noise_placement!r} is unknown; "
+                f"allowed: {', '.join(cpg.NOISE_PLACEMENTS)}"
+            )
+        if self.start_phase not in START_PHASES:
+            raise ValueError(
+                f"start phase {self.start_phase!r} is unknown; allowed: {', '.join(START_PHASES)}"
+            )
         if self.steps < 1:
             raise ValueError(f"steps={self.steps} is out of range; allowed: >= 1")
         if not self.noise_sigma >= 0:
@@ -91,19 +106,34 @@ class Episodes(NamedTuple):
 
 
 def episodes(
-    config: EvalConfig, theta: jax.Array, key: jax.Array, set_index: jax.Array | None = None
+    config: EvalConfig,
+    theta: jax.Array,
+    key: jax.Array,
+    set_index: jax.Array | None = None,
+    fresh: jax.Array | None = None,
 ) -> Episodes:
     """Actions and initial states of ``theta[N, D]``'s episodes, fresh randomness from ``key``.
 
-    ``set_index[N]`` forces the CPG set of each episode; by default it is drawn.
+    ``set_index[N]`` forces the CPG set of each episode (by default it is drawn);
+    ``fresh[N]`` marks the candidates never evaluated before (by default all), which start
+    at the a1 maximum under ``start_phase="fixed"``.
     """
     n = theta.shape[0]
     k_set, k_sig, k_reset = jax.random.split(key, 3)
     table = cpg.set_table(config.cpg_sets)
     if set_index is None:
         set_index = jax.random.randint(k_set, (n,), 0, len(config.cpg_sets))
+    fixed = jnp.zeros(n, bool)
+    if config.start_phase == "fixed":
+        fixed = jnp.ones(n, bool) if fresh is None else jnp.asarray(fresh, bool)
     sig = cpg.batch_signal(
-        jax.random.split(k_sig, n), table, set_index, config.steps, config.noise_sigma
+        jax.random.split(k_sig, n),
+        table,
+        set_index,
+        config.steps,
+        config.noise_sigma,
+        config.noise_placement,
+        fixed,
     )
     params = jax.vmap(lambda t: unravel(config, t))(theta)
     acts = jax.vmap(lambda p, s: rbfn.actions(p, s, config.network))(params, sig)
@@ -128,9 +158,15 @@ def rollout(
     return simulate(config, episodes(config, theta, key, set_index))
 
 
-def fitness(config: EvalConfig, theta: jax.Array, key: jax.Array) -> jax.Array:
-    """Episode returns ``[N]`` of ``theta[N, D]`` (higher is better)."""
-    return rollout(config, theta, key).ret
+def fitness(
+    config: EvalConfig,
+    theta: jax.Array,
+    key: jax.Array,
+    set_index: jax.Array | None = None,
+    fresh: jax.Array | None = None,
+) -> jax.Array:
+    """Episode returns ``[N]`` of ``theta[N, D]`` (higher is better; see :func:`episodes`)."""
+    return simulate(config, episodes(config, theta, key, set_index, fresh)).ret
 
 
 def assess(
@@ -151,7 +187,10 @@ def assess(
     s, d = thetas.shape
     rows = []
     for j, sigma in enumerate(noise_levels):
-        ec = dataclasses.replace(config, cpg_sets=sets, noise_sigma=float(sigma))
+        # trained policies at random phases, whatever the training protocol's start phase
+        ec = dataclasses.replace(
+            config, cpg_sets=sets, noise_sigma=float(sigma), start_phase="random"
+        )
         n_sets = len(sets)
         theta = jnp.broadcast_to(thetas[:, None, None], (s, n_sets, episodes, d)).reshape(-1, d)
         idx = jnp.broadcast_to(jnp.arange(n_sets)[None, :, None], (s, n_sets, episodes)).reshape(-1)

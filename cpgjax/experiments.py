@@ -12,6 +12,10 @@ noisy
 ============== ================================= ===== =====================
 
 PI^BB always uses fixed centres.  500 generations (epochs) of 1000-step episodes.
+
+Where the paper's text and its authors' code differ, a :class:`Protocol` says which
+reading a run follows; the default is the paper's text, ``PROTOCOLS["authors-code"]``
+the authors' code.
 """
 
 from __future__ import annotations
@@ -19,10 +23,45 @@ from __future__ import annotations
 import dataclasses
 
 from cpgjax import cpg
-from cpgjax.evaluate import EvalConfig
+from cpgjax.evaluate import START_PHASES, EvalConfig
 from cpgjax.rbfn import RBFNConfig
 
 ALGORITHMS = ("ea", "pibb")
+CPG_ASSIGNMENTS = ("evaluation", "individual")
+
+
+@dataclasses.dataclass(frozen=True)
+class Protocol:
+    """How an experiment is read where the paper's text and the authors' code differ.
+
+    - ``noise``: ``signal``, noise on the CPG input signal only (the paper's Fig. 3 text),
+      or ``state``, added to the oscillator's activations and fed back (the authors' code);
+    - ``cpg_assignment`` (alternating tests): ``evaluation``, a set drawn for every
+      evaluation ("each agent in the generation and each rollout in the epoch randomly
+      gets one of the three CPG signals"), or ``individual``, drawn when an EA individual
+      is created and kept at every re-evaluation (a PI^BB rollout is its own individual);
+    - ``start_phase`` of a new individual's first episode: ``random`` (a random warm-up)
+      or ``fixed`` (the a1 maximum, as the authors' code; PI^BB rollouts are all new).
+    """
+
+    noise: str = "signal"
+    cpg_assignment: str = "evaluation"
+    start_phase: str = "random"
+
+    def __post_init__(self):
+        for name, value, allowed in [
+            ("noise", self.noise, cpg.NOISE_PLACEMENTS),
+            ("cpg_assignment", self.cpg_assignment, CPG_ASSIGNMENTS),
+            ("start_phase", self.start_phase, START_PHASES),
+        ]:
+            if value not in allowed:
+                raise ValueError(f"{name}={value!r} is unknown; allowed: {', '.join(allowed)}")
+
+
+PROTOCOLS = {
+    "paper": Protocol(),
+    "authors-code": Protocol(noise="state", cpg_assignment="individual", start_phase="fixed"),
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -44,6 +83,7 @@ class Experiment:
         steps: int | None = None,
         backend: str = "auto",
         network: RBFNConfig | None = None,
+        protocol: Protocol = Protocol(),
     ) -> EvalConfig:
         """The evaluation an algorithm trains on in this experiment."""
         check_algorithm(algorithm)
@@ -55,6 +95,8 @@ class Experiment:
             noise_sigma=self.noise_sigma,
             network=net,
             backend=backend,
+            noise_placement=protocol.noise,
+            start_phase=protocol.start_phase,
         )
 
 

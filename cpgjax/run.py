@@ -41,12 +41,19 @@ DEFAULTS = dict(
     window=20,
     mjx_iterations=None,
     mjx_ls_iterations=None,
+    protocol="paper",
+    noise=None,
+    cpg_assignment=None,
+    start_phase=None,
+    mutation_fraction=None,
+    mutation_sigma=None,
 )
 CONFIG_FILE = "config.json"
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from cpgjax import experiments, physics
+    from cpgjax import cpg, evaluate, experiments, physics
+    from cpgjax.algorithms import ea
 
     p = argparse.ArgumentParser(
         prog="python -m cpgjax.run",
@@ -138,6 +145,49 @@ def build_parser() -> argparse.ArgumentParser:
         help="mjx only: line-search iterations per solver iteration (default: the model's, 50); "
         "fewer are much faster on a GPU and change results slightly (benchmarks/README.md)",
     )
+    g = p.add_argument_group(
+        "protocol",
+        "where the paper's text and its authors' code differ (docs/results.md); the "
+        "defaults are the paper's text",
+    )
+    g.add_argument(
+        "--protocol",
+        choices=list(experiments.PROTOCOLS),
+        default=None,
+        help="a named reading: paper (default), or authors-code (noise state, "
+        "cpg-assignment individual, start-phase fixed); the three flags below override it",
+    )
+    g.add_argument(
+        "--noise",
+        choices=list(cpg.NOISE_PLACEMENTS),
+        default=None,
+        help="signal: noise on the CPG signal only; state: in the oscillator, fed back",
+    )
+    g.add_argument(
+        "--cpg-assignment",
+        choices=list(experiments.CPG_ASSIGNMENTS),
+        default=None,
+        help="alternating tests: a CPG set per evaluation, or per EA individual (kept)",
+    )
+    g.add_argument(
+        "--start-phase",
+        choices=list(evaluate.START_PHASES),
+        default=None,
+        help="a new individual's first episode: random phase, or fixed (the a1 maximum)",
+    )
+    g.add_argument(
+        "--mutation-fraction",
+        type=float,
+        default=None,
+        help="EA: fraction of parameters a child mutates "
+        f"(default {ea.EAConfig.mutation_fraction})",
+    )
+    g.add_argument(
+        "--mutation-sigma",
+        type=float,
+        default=None,
+        help=f"EA: std of a mutation (default {ea.EAConfig.mutation_sigma})",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--devices",
@@ -192,6 +242,21 @@ def _options(args: argparse.Namespace) -> dict:
     opts.update({k: v for k, v in saved.items() if k in DEFAULTS})
     opts.update(given)
     opts["experiment"], opts["out"] = args.experiment, out
+    base = experiments.PROTOCOLS[opts["protocol"]]
+    for field in ("noise", "cpg_assignment", "start_phase"):
+        if opts[field] is None:
+            opts[field] = getattr(base, field)
+    from cpgjax.algorithms import ea
+
+    for field in ("mutation_fraction", "mutation_sigma"):
+        if opts[field] is None:
+            opts[field] = getattr(ea.EAConfig, field)
+    try:
+        ea.EAConfig(
+            mutation_fraction=opts["mutation_fraction"], mutation_sigma=opts["mutation_sigma"]
+        )
+    except ValueError as e:
+        raise UsageError(f"--{str(e).replace('_', '-')}") from None
     backend = physics.resolve_backend(opts["backend"])
     if opts["seeds"] is None:
         opts["seeds"] = 2 if backend == "mujoco" else 10
@@ -228,7 +293,9 @@ def _options(args: argparse.Namespace) -> dict:
         if opts[name] is not None and opts[name] > high:
             raise UsageError(f"--{name}={opts[name]} is out of range; allowed: <= {high:,}")
     if args.devices is not None:
-        if backend in ("mujoco", "warp") and args.devices != 1:
+        from cpgjax.runner import CALLBACK_BACKENDS
+
+        if backend in CALLBACK_BACKENDS and args.devices != 1:
             raise UsageError(
                 f"--devices={args.devices} is for the mjx backend; the {backend} backend "
                 "simulates each generation in one host call (on every core, or on one GPU): "
@@ -345,15 +412,26 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
     backend = physics.resolve_backend(opts["backend"])
     why = physics.choose_backend()[1] if opts["backend"] == "auto" else "asked for (--backend)"
     record = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}
-    callback = backend in ("mujoco", "warp")  # one host call per batch: one device
-    devices = args.devices if args.devices is not None else (1 if callback else None)
+    devices = args.devices
     if backend == "mjx":
         from cpgjax.physics import mjx
 
         solver = dict(iterations=opts["mjx_iterations"], ls_iterations=opts["mjx_ls_iterations"])
         mjx.set_options(mjx.MJXOptions(**solver))
+    protocol = experiments.Protocol(opts["noise"], opts["cpg_assignment"], opts["start_phase"])
+    mutation = trainer.ea.EAConfig(
+        mutation_fraction=opts["mutation_fraction"], mutation_sigma=opts["mutation_sigma"]
+    )
     configs = [
-        trainer.TrainConfig(name, a, opts["generations"], opts["steps"], backend)
+        trainer.TrainConfig(
+            name,
+            a,
+            opts["generations"],
+            opts["steps"],
+            backend,
+            ea=mutation,
+            protocol=protocol,
+        )
         for name in names
         for a in algs
     ]
@@ -381,6 +459,13 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
             f"cpgjax: {what}; {', '.join(algs)}; {len(seeds)} seed(s); "
             f"{g_total} generations of {steps} steps; "
             f"{len(configs)} run(s) trained together",
+            flush=True,
+        )
+        print(
+            f"protocol: {opts['protocol']} (noise {protocol.noise}, CPG set per "
+            f"{protocol.cpg_assignment}, start phase {protocol.start_phase}); EA mutates "
+            f"{mutation.mutation_fraction:g} of the parameters with sigma "
+            f"{mutation.mutation_sigma:g}",
             flush=True,
         )
         print(f"backend: {backend} on {jax.devices()[0].device_kind} ({why})", flush=True)
@@ -417,6 +502,8 @@ def _write_outputs(
     backend_reason: str,
 ) -> None:
     """An experiment's folder: config, metrics, evaluation, parameters, curve, summary."""
+    import dataclasses
+
     import jax
     import numpy as np
 
@@ -437,6 +524,9 @@ def _write_outputs(
         "generations": first.config.n_generations,
         "steps": first.config.eval_config.steps,
         "train_seconds_this_session": train_seconds,
+        "protocol": dataclasses.asdict(first.config.protocol),
+        "protocol_name": opts["protocol"],
+        "ea": dataclasses.asdict(first.config.ea),
         "algorithms": {},
     }
     table = []

@@ -29,6 +29,10 @@ from cpgjax import trainer as trainer_lib
 log = logging.getLogger(__name__)
 
 
+CALLBACK_BACKENDS = ("mujoco", "warp")
+"""Backends whose physics is one host call per batch: their runs use one device."""
+
+
 class RunError(Exception):
     """A run cannot start or continue (bad checkpoint, config mismatch, ...)."""
 
@@ -254,6 +258,15 @@ def run_group(
     configs = trainer_lib.check_group(configs)
     block = distributed.local_block(len(seeds))
     local = np.asarray(seeds[block])
+    backend = trainer_lib.evaluate.physics.resolve_backend(configs[0].backend)
+    if backend in CALLBACK_BACKENDS:
+        if devices not in (None, 1):
+            raise RunError(
+                f"devices={devices} shards seeds over devices, which the {backend} backend "
+                "does not use: it simulates each generation in one host call (every core, "
+                "or one GPU); allowed: devices=1"
+            )
+        devices = 1
     devs = distributed.devices_for(len(local), devices)
     tr = trainer_lib.make_group(configs)
     total = configs[0].n_generations

@@ -39,6 +39,7 @@ class TrainConfig:
     backend: str = "auto"
     ea: ea.EAConfig = ea.EAConfig()
     pibb: pibb.PIBBConfig = pibb.PIBBConfig()
+    protocol: experiments.Protocol = experiments.Protocol()
 
     def __post_init__(self):
         exp = experiments.get(self.experiment)
@@ -47,7 +48,9 @@ class TrainConfig:
             raise ValueError(f"generations={self.generations} is out of range; allowed: >= 1")
         if self.steps is not None and self.steps < 1:
             raise ValueError(f"steps={self.steps} is out of range; allowed: >= 1")
-        exp.eval_config(self.algorithm, steps=self.steps, backend=self.backend)
+        exp.eval_config(
+            self.algorithm, steps=self.steps, backend=self.backend, protocol=self.protocol
+        )
 
     @property
     def n_generations(self) -> int:
@@ -56,7 +59,7 @@ class TrainConfig:
     @property
     def eval_config(self) -> evaluate.EvalConfig:
         return experiments.get(self.experiment).eval_config(
-            self.algorithm, steps=self.steps, backend=self.backend
+            self.algorithm, steps=self.steps, backend=self.backend, protocol=self.protocol
         )
 
 
@@ -74,11 +77,13 @@ def build_algorithm(config: TrainConfig) -> Algorithm:
     fitness = functools.partial(evaluate.fitness, ec)
     init_theta = functools.partial(evaluate.init_theta, config=ec)
     if config.algorithm == "ea":
+        own_sets = config.protocol.cpg_assignment == "individual" and len(ec.cpg_sets) > 1
         return ea.make(
             config.ea,
             fitness,
             lambda k: init_theta(k),
             project=functools.partial(evaluate.project, ec),
+            n_sets=len(ec.cpg_sets) if own_sets else 0,
         )
     return pibb.make(config.pibb, fitness, lambda k: init_theta(k))
 
@@ -170,7 +175,10 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
 
     def step_all(states, _):
         asks = [a.ask(s.alg, _generation_key(s)) for a, s in zip(algs, states, strict=True)]
-        eps = [evaluate.episodes(ec, q.candidates, q.key) for ec, q in zip(ecs, asks, strict=True)]
+        eps = [
+            evaluate.episodes(ec, q.candidates, q.key, q.set_index, q.fresh)
+            for ec, q in zip(ecs, asks, strict=True)
+        ]
         batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *eps)
         ret = evaluate.simulate(ecs[0], batch).ret
         sizes = np.cumsum([q.candidates.shape[0] for q in asks])[:-1]

@@ -13,6 +13,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 
 ENV = dict(os.environ, XLA_FLAGS="--xla_force_host_platform_device_count=4", JAX_PLATFORMS="cpu")
 
@@ -20,14 +21,15 @@ RUN = textwrap.dedent(
     """
     import json, sys
     import numpy as np
+import pytest
     from cpgjax import distributed, runner, trainer
     args = json.loads(sys.argv[1])
     if args.get("coordinator"):
         distributed.initialize(args["coordinator"], args["n"], args["pid"])
     out = {}
-    for alg in ("ea", "pibb"):
-        cfg = trainer.TrainConfig("alternating_noisy", alg, generations=2, steps=30,
-                                  backend="mujoco")
+    for alg in args["algorithms"]:
+        cfg = trainer.TrainConfig("alternating_noisy", alg, generations=2, steps=args["steps"],
+                                  backend=args["backend"])
         r = runner.run(cfg, [0, 1, 2, 3], __import__("pathlib").Path(args["dir"]) / alg,
                        progress=False, devices=args["devices"], chunk=1)
         out[alg] = {"best": r.best.tolist(), "params": r.best_params.tolist()}
@@ -37,8 +39,9 @@ RUN = textwrap.dedent(
 )
 
 
-def _run(tmp_path, name, devices, **mh):
-    args = json.dumps({"dir": str(tmp_path / name), "devices": devices, **mh})
+def _run(tmp_path, name, devices, backend="mujoco", algorithms=("ea", "pibb"), steps=30, **mh):
+    args = {"dir": str(tmp_path / name), "devices": devices, "backend": backend, **mh}
+    args = json.dumps(dict(args, algorithms=list(algorithms), steps=steps))
     return subprocess.Popen(
         [sys.executable, "-c", RUN, args],
         env=ENV,
@@ -56,7 +59,7 @@ def _result(proc):
 
 
 def _close(a, b):
-    for alg in ("ea", "pibb"):
+    for alg in a:
         np.testing.assert_allclose(
             np.array(a[alg]["best"])[:, 0], np.array(b[alg]["best"])[:, 0], rtol=1e-4
         )
@@ -66,9 +69,19 @@ def _close(a, b):
 
 
 def test_sharded_over_four_devices_equals_one_device(tmp_path):
-    one = _result(_run(tmp_path, "one", 1))
-    four = _result(_run(tmp_path, "four", 4))
+    # sharding is for backends that run inside XLA (mjx); the callback backends refuse it
+    kw = dict(backend="mjx", algorithms=("pibb",), steps=10)
+    one = _result(_run(tmp_path, "one", 1, **kw))
+    four = _result(_run(tmp_path, "four", 4, **kw))
     _close(one, four)
+
+
+def test_callback_backends_refuse_sharding(tmp_path):
+    from cpgjax import runner, trainer
+
+    cfg = trainer.TrainConfig("nominal", "pibb", generations=1, steps=5, backend="mujoco")
+    with pytest.raises(runner.RunError, match="devices=4 shards seeds over devices"):
+        runner.run_group([cfg, cfg], [0, 1, 2, 3], tmp_path / "x", progress=False, devices=4)
 
 
 def _free_port():

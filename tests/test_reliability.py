@@ -226,3 +226,27 @@ def test_confidence_interval_by_hand():
     x = np.arange(31.0)
     assert stats.ci95(x) == pytest.approx(2.0423 * x.std(ddof=1) / np.sqrt(31), 1e-4)
     assert np.isnan(stats.ci95([1.0, np.nan]))
+
+
+# -- Ctrl-C outside the training loop --------------------------------------------------------
+
+
+def test_ctrl_c_while_compiling_exits_130(tmp_path):
+    import os
+    import signal
+    import subprocess
+    import sys
+
+    out = tmp_path / "run"
+    env = dict(os.environ, PYTHONUNBUFFERED="1")
+    args = [sys.executable, "-m", "cpgjax.run", "nominal", *map(str, TINY), "--out", str(out)]
+    proc = subprocess.Popen(
+        args, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+    )
+    for line in proc.stdout:  # the run has started: it compiles and initialises next
+        if line.startswith("backend:"):
+            break
+    proc.send_signal(signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err[-2000:]
+    assert "Traceback" not in err and "interrupted" in err

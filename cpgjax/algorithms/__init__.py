@@ -19,7 +19,8 @@ from typing import Any, NamedTuple
 import jax
 import jax.numpy as jnp
 
-Fitness = Callable[[jax.Array, jax.Array], jax.Array]
+Fitness = Callable[..., jax.Array]
+"""``fitness(theta[N, D], key, set_index=None, fresh=None) -> [N]`` (see :class:`Ask`)."""
 
 
 class Metrics(NamedTuple):
@@ -36,6 +37,8 @@ class Ask(NamedTuple):
     candidates: jax.Array  # [N, D] parameters to evaluate
     key: jax.Array  # the key of their evaluation
     aux: Any = None  # what ``tell`` needs besides the fitness (the algorithm's own)
+    set_index: Any = None  # [N] int CPG set each candidate keeps (None: drawn per evaluation)
+    fresh: Any = None  # [N] bool: candidates never evaluated before (None: all are)
 
 
 class Algorithm(NamedTuple):
@@ -52,7 +55,7 @@ class Algorithm(NamedTuple):
     def step(self, state: Any, key: jax.Array) -> tuple[Any, Metrics]:
         """One generation: ask, evaluate the candidates, tell."""
         q = self.ask(state, key)
-        return self.tell(state, q, self.fitness(q.candidates, q.key))
+        return self.tell(state, q, self.fitness(q.candidates, q.key, q.set_index, q.fresh))
 
 
 def rank_key(f: jax.Array) -> jax.Array:

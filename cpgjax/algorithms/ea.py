@@ -18,6 +18,10 @@ fitnesses (so negative fitness is fine and the worst finite individual has weigh
 when every weight is 0 (all equal, or one finite individual) selection is uniform over
 the finite individuals; NaN individuals are never selected (if all are NaN, uniform).
 Sorting ranks NaN last and is stable (parents before children on ties).
+
+Per-individual CPG sets (``n_sets > 0``, the authors' code): an individual draws its CPG
+set when it is created (the initial population, each child) and keeps it at every
+re-evaluation; the evaluation is told each candidate's set and which candidates are new.
 """
 
 from __future__ import annotations
@@ -60,6 +64,7 @@ class EAConfig:
 class EAState(NamedTuple):
     population: jax.Array  # [pop_size, D], sorted best first
     fitness: jax.Array  # [pop_size] each individual's latest evaluation
+    sets: jax.Array | None = None  # [pop_size] int each individual's CPG set (n_sets > 0)
 
 
 def roulette_probabilities(f: jax.Array) -> jax.Array:
@@ -87,37 +92,53 @@ def mutate(key: jax.Array, parents: jax.Array, n_mutated: int, sigma: float) -> 
     return parents + jnp.where(mask, sigma * jax.random.normal(k_noise, (n, d)), 0.0)
 
 
+def survivors(f: jax.Array, n: int) -> jax.Array:
+    """Indices of the ``n`` fittest, best first (NaN last, stable on ties)."""
+    return jnp.argsort(-rank_key(f), stable=True)[:n]
+
+
 def truncate(population: jax.Array, f: jax.Array, n: int) -> tuple[jax.Array, jax.Array]:
     """The ``n`` fittest rows, best first (NaN last, stable on ties)."""
-    order = jnp.argsort(-rank_key(f), stable=True)[:n]
+    order = survivors(f, n)
     return population[order], f[order]
 
 
-def make(config: EAConfig, fitness: Fitness, init_theta, project=lambda x: x) -> Algorithm:
+def make(
+    config: EAConfig, fitness: Fitness, init_theta, project=lambda x: x, n_sets: int = 0
+) -> Algorithm:
     """Algorithm 1 over flat parameters.
 
     ``init_theta(key) -> [D]`` draws one random individual; ``project(theta[N, D])``
-    maps parameters back into their allowed range after mutation.
+    maps parameters back into their allowed range after mutation.  ``n_sets > 0`` gives
+    each individual a CPG set of its own, drawn when it is created.
     """
+    p, c = config.pop_size, config.n_children
+
+    def draw_sets(key, n):
+        return jax.random.randint(jax.random.fold_in(key, 1), (n,), 0, n_sets) if n_sets else None
 
     def init(key: jax.Array) -> EAState:
         k_pop, k_eval = jax.random.split(key)
-        pop = jax.vmap(init_theta)(jax.random.split(k_pop, config.pop_size))
-        return EAState(pop, fitness(pop, k_eval))
+        pop = jax.vmap(init_theta)(jax.random.split(k_pop, p))
+        sets = draw_sets(k_pop, p)
+        return EAState(pop, fitness(pop, k_eval, sets, jnp.ones(p, bool)), sets)
 
     def ask(state: EAState, key: jax.Array) -> Ask:
         k_sel, k_mut, k_eval = jax.random.split(key, 3)
         d = state.population.shape[1]
-        idx = roulette_select(k_sel, state.fitness, config.n_children)
+        idx = roulette_select(k_sel, state.fitness, c)
         children = mutate(k_mut, state.population[idx], config.n_mutated(d), config.mutation_sigma)
         children = project(children)
-        return Ask(jnp.concatenate([state.population, children]), k_eval)
+        sets = None if state.sets is None else jnp.concatenate([state.sets, draw_sets(k_sel, c)])
+        fresh = jnp.arange(p + c) >= p
+        return Ask(jnp.concatenate([state.population, children]), k_eval, None, sets, fresh)
 
     def tell(state: EAState, q: Ask, f: jax.Array) -> tuple[EAState, Metrics]:
-        pop, fit = truncate(q.candidates, f, config.pop_size)
-        return EAState(pop, fit), summarise(f)
+        order = survivors(f, p)
+        sets = None if q.set_index is None else q.set_index[order]
+        return EAState(q.candidates[order], f[order], sets), summarise(f)
 
     def best(state: EAState) -> jax.Array:
         return state.population[0]
 
-    return Algorithm("ea", init, ask, tell, best, config.pop_size + config.n_children, fitness)
+    return Algorithm("ea", init, ask, tell, best, p + c, fitness)
