@@ -8,7 +8,7 @@ import pytest
 from cpgjax.algorithms import ea, pibb, summarise
 
 
-def sphere(theta, key):
+def sphere(theta, key, set_index=None, fresh=None):
     """Toy fitness (higher is better), with a little evaluation noise."""
     return -jnp.sum((theta - 1.0) ** 2, axis=-1) + 0.01 * jax.random.normal(key, theta.shape[:1])
 
@@ -145,3 +145,30 @@ def test_pibb_learns_the_sphere():
 def test_bad_algorithm_config(make, kwargs):
     with pytest.raises(ValueError, match="allowed"):
         make(**kwargs)
+
+
+def test_ea_individuals_keep_their_cpg_set():
+    # fitness depends on the set: survivors must be re-evaluated on the set they were born with
+    seen = []
+
+    def fitness(theta, key, set_index=None, fresh=None):
+        seen.append((set_index, fresh))
+        bonus = 0.0 if set_index is None else 10.0 * set_index
+        return -jnp.sum(theta**2, axis=1) + bonus
+
+    cfg = ea.EAConfig(pop_size=4, n_children=4)
+    alg = ea.make(cfg, fitness, lambda k: jax.random.normal(k, (3,)), n_sets=3)
+    state = alg.init(jax.random.key(0))
+    assert state.sets.shape == (4,) and bool(jnp.all(seen[0][1]))  # all new at init
+    for g in range(5):
+        q = alg.ask(state, jax.random.key(g + 1))
+        np.testing.assert_array_equal(q.set_index[:4], state.sets)  # parents keep theirs
+        np.testing.assert_array_equal(q.fresh, [False] * 4 + [True] * 4)
+        state, _ = alg.tell(state, q, fitness(q.candidates, q.key, q.set_index, q.fresh))
+        order = np.argsort(-np.asarray(fitness(q.candidates, q.key, q.set_index)), kind="stable")
+        np.testing.assert_array_equal(state.sets, np.asarray(q.set_index)[order[:4]])
+    assert len(set(np.asarray(state.sets).tolist())) >= 1
+    # without per-individual sets the state carries none and asks for none
+    plain = ea.make(cfg, fitness, lambda k: jax.random.normal(k, (3,)))
+    s = plain.init(jax.random.key(0))
+    assert s.sets is None and plain.ask(s, jax.random.key(1)).set_index is None

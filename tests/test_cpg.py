@@ -88,3 +88,43 @@ def test_bad_settings_raise(kwargs, word):
 def test_unknown_set_name():
     with pytest.raises(ValueError, match="allowed: nominal, medium, high"):
         cpg.set_table(("nominal", "fast"))
+
+
+def test_signal_noise_is_not_fed_back_and_state_noise_is():
+    from cpgjax.cpg import _episode, step, trajectory, weight_matrix
+
+    phi, alpha = cpg.PARAMETER_SETS["nominal"]
+    phi, alpha = jnp.float32(phi), jnp.float32(alpha)
+    traj = trajectory(phi, alpha, cpg.WARMUP_MAX + 50)
+    w = weight_matrix(phi, alpha)
+    key = jax.random.key(3)
+    clean = _episode(key, traj, w, 17, 50, 0.0, 17, "signal")
+    sig = _episode(key, traj, w, 17, 50, 0.05, 17, "signal")
+    state = _episode(key, traj, w, 17, 50, 0.05, 17, "state")
+    # without noise both placements are the noiseless oscillator
+    np.testing.assert_allclose(_episode(key, traj, w, 17, 50, 0.0, 17, "state").current,
+                               clean.current, atol=1e-6)  # fmt: skip
+    # signal noise: the oscillator underneath is untouched, each sample is off by its noise
+    noise = np.asarray(sig.current - clean.current)
+    assert 0.03 < noise.std() < 0.07
+    np.testing.assert_allclose(np.asarray(step(clean.current[9], w)), clean.current[10], atol=1e-6)
+    # state noise: the next update reads the noisy activation, so the phase drifts
+    drift = np.asarray(state.current - clean.current)
+    assert np.abs(drift[-10:]).mean() > np.abs(noise[-10:]).mean()
+    nxt = np.asarray(step(state.current[9], w))
+    n10 = np.asarray(state.current[10]) - nxt  # what remains is that step's noise draw alone
+    assert 0 < np.abs(n10).max() < 0.25
+
+
+def test_fixed_start_phase_is_the_a1_maximum():
+    table = cpg.set_table()
+    keys = jax.random.split(jax.random.key(0), 6)
+    idx = jnp.array([0, 0, 1, 1, 2, 2])
+    fixed = cpg.batch_signal(keys, table, idx, 60, 0.0, "signal", jnp.ones(6, bool)).current
+    rand = cpg.batch_signal(keys, table, idx, 60).current
+    for i in range(6):
+        a1 = np.asarray(fixed[i, :, 0])
+        period = cpg.period_steps(*cpg.PARAMETER_SETS[cpg.SET_NAMES[int(idx[i])]])
+        assert a1[0] == pytest.approx(a1[:period].max(), abs=1e-6)  # starts at the maximum
+    np.testing.assert_array_equal(fixed[0], fixed[1])  # the same start whatever the key
+    assert not np.array_equal(rand[0], rand[1])  # random phases differ

@@ -145,6 +145,8 @@ def test_out_that_cannot_be_written(tmp_path, capsys):
         (["--seeds", "2"], "another configuration"),
         (["--algorithm", "both"], "another configuration"),
         (["--generations", "2"], "past the requested 2"),
+        (["--protocol", "authors-code"], "another configuration"),
+        (["--mutation-sigma", "0.02"], "another configuration"),
     ],
 )
 def test_refused_resume_changes_nothing(finished, tmp_path, capsys, args, word):
@@ -154,6 +156,22 @@ def test_refused_resume_changes_nothing(finished, tmp_path, capsys, args, word):
     after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     assert after == before
     assert cli("alternating", "--resume", "--quiet", "--out", out) == 0  # still resumable
+
+
+def test_protocol_is_recorded(finished):
+    summary = json.loads((finished / "summary.json").read_text())
+    assert summary["protocol"] == {
+        "noise": "signal",
+        "cpg_assignment": "evaluation",
+        "start_phase": "random",
+    }
+    assert summary["ea"]["mutation_fraction"] == 0.1 and summary["ea"]["mutation_sigma"] == 0.01
+    cfg = json.loads((finished / "config.json").read_text())
+    assert (cfg["protocol"], cfg["noise"], cfg["cpg_assignment"]) == (
+        "paper",
+        "signal",
+        "evaluation",
+    )
 
 
 def test_resume_without_checkpoints_says_so(finished, tmp_path, capsys):
