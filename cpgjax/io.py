@@ -74,6 +74,12 @@ def write_figure(path, fig) -> Path:
     return write_bytes(path, buf.getvalue())
 
 
+def os_error_text(e: OSError) -> str:
+    """One line for an OSError: what went wrong and on which path."""
+    where = f": {e.filename}" if getattr(e, "filename", None) else ""
+    return f"{e.strerror or e}{where}"
+
+
 class BadFile(ValueError):
     """A run file that is missing, truncated or not what cpgjax writes (one-line message)."""
 

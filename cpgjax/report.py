@@ -285,7 +285,7 @@ def main(argv=None) -> int:
         print(f"cpgjax.report: error: {what}", file=sys.stderr)
         return 2
     except OSError as e:
-        print(f"cpgjax.report: error: {e.strerror or e}: {e.filename}", file=sys.stderr)
+        print(f"cpgjax.report: error: {io.os_error_text(e)}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
         print("\ncpgjax.report: interrupted", file=sys.stderr)

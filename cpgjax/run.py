@@ -624,8 +624,9 @@ def main(argv=None) -> int:
         print(f"cpgjax.run: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:  # a folder or file the run cannot write (disk full, permissions)
-        where = f": {e.filename}" if getattr(e, "filename", None) else ""
-        print(f"cpgjax.run: error: {e.strerror or e}{where}", file=sys.stderr)
+        from cpgjax import io
+
+        print(f"cpgjax.run: error: {io.os_error_text(e)}", file=sys.stderr)
         return 2
     except Interrupted as e:
         print(f"\ncpgjax.run: interrupted: {e}; continue with --resume", file=sys.stderr)
