@@ -21,7 +21,6 @@ RUN = textwrap.dedent(
     """
     import json, sys
     import numpy as np
-import pytest
     from cpgjax import distributed, runner, trainer
     args = json.loads(sys.argv[1])
     if args.get("coordinator"):
