@@ -2,9 +2,11 @@
 
 A tiny run with a checkpoint after every generation (so that many kills land inside a
 checkpoint write) is first run uninterrupted.  Each trial starts the same run in a fresh
-folder, kills it with SIGKILL after a random delay (anywhere from start-up to the end),
-then resumes it (``--resume``; the plain command again when the kill came before the run
-had written anything) until it finishes, and compares its metrics and best parameters
+folder and kills it with SIGKILL after a random delay: every other trial anywhere from
+start-up to the end, the others during training (a random moment within 3 s of the first
+checkpoint), where most of the time goes into checkpoint writes.  Then it
+resumes it (``--resume``; the plain command again when the kill came before the run had
+written anything) until it finishes, and compares its metrics and best parameters
 with the uninterrupted run's, bit for bit.  It prints one line per trial and the tally.
 
     python benchmarks/kill_trials.py --trials 10
@@ -24,7 +26,7 @@ from pathlib import Path
 
 import numpy as np
 
-ARGS = ["nominal", "--algorithm", "both", "--generations", "12", "--steps", "20", "--seeds", "2",
+ARGS = ["nominal", "--algorithm", "both", "--generations", "40", "--steps", "20", "--seeds", "2",
         "--chunk", "1", "--checkpoint-every", "1", "--eval-episodes", "1", "--quiet",
         "--backend", "mujoco"]  # fmt: skip
 
@@ -67,14 +69,22 @@ def main(argv=None) -> int:
     exact = 0
     for i in range(args.trials):
         out = root / f"trial{i}"
-        delay = rng.uniform(0.5, duration)
         p = cli(*ARGS, "--out", out)
-        time.sleep(delay)
+        t_start = time.perf_counter()
+        if i % 2:  # during training: soon after the first checkpoint
+            while not (out / "checkpoints").exists() and p.poll() is None:
+                time.sleep(0.01)
+            time.sleep(rng.uniform(0.0, 3.0))
+        else:
+            time.sleep(rng.uniform(0.5, duration))
+        delay = time.perf_counter() - t_start
         finished = p.poll() is not None
         p.send_signal(signal.SIGKILL)
         p.wait()
         leftover = list((out / "checkpoints").glob("*.orbax-checkpoint-tmp*"))
-        steps = sorted(int(s.name) for s in (out / "checkpoints").glob("[0-9]*"))
+        steps = sorted(
+            int(s.name) for s in (out / "checkpoints").glob("[0-9]*") if s.name.isdigit()
+        )
         where = (
             "finished before the kill" if finished
             else "in a checkpoint write" if leftover
