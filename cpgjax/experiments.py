@@ -23,10 +23,11 @@ from __future__ import annotations
 import dataclasses
 
 from cpgjax import cpg
+from cpgjax.algorithms import registry
 from cpgjax.evaluate import START_PHASES, EvalConfig
 from cpgjax.rbfn import RBFNConfig
 
-ALGORITHMS = ("ea", "pibb")
+ALGORITHMS = registry.PAPER  # what "both" trains
 CPG_ASSIGNMENTS = ("evaluation", "individual")
 
 
@@ -86,8 +87,7 @@ class Experiment:
         protocol: Protocol = Protocol(),
     ) -> EvalConfig:
         """The evaluation an algorithm trains on in this experiment."""
-        check_algorithm(algorithm)
-        learn = self.ea_learn_centres and algorithm == "ea"
+        learn = self.ea_learn_centres and check_algorithm(algorithm).learns_centres
         net = dataclasses.replace(network or RBFNConfig(), learn_centres=learn)
         return EvalConfig(
             steps=self.steps if steps is None else steps,
@@ -142,8 +142,6 @@ def get(name: str) -> Experiment:
     return EXPERIMENTS[name]
 
 
-def check_algorithm(name: str) -> str:
-    """``name`` if it is a known algorithm, else a ValueError listing them."""
-    if name not in ALGORITHMS:
-        raise ValueError(f"unknown algorithm {name!r}; allowed: {', '.join(ALGORITHMS)}")
-    return name
+def check_algorithm(name: str) -> registry.Strategy:
+    """The registered strategy ``name``, or a ValueError listing them."""
+    return registry.get(name)

@@ -14,9 +14,10 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from cpgjax import io, stats  # noqa: E402
+from cpgjax.algorithms import registry  # noqa: E402
 
-LABELS = {"ea": "Evolutionary (Algorithm 1)", "pibb": "RL-PI$^{BB}$"}
-COLOURS = {"ea": "tab:blue", "pibb": "tab:orange"}
+LABELS = {name: s.label for name, s in registry.STRATEGIES.items()}
+COLOURS = {name: f"C{i}" for i, name in enumerate(registry.STRATEGIES)}
 
 
 def rolling_mean(x: np.ndarray, window: int) -> np.ndarray:

@@ -155,7 +155,11 @@ def main(argv=None) -> int:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("run_dir", type=Path, help="a finished run folder (python -m cpgjax.run --out)")
-    ap.add_argument("--algorithm", choices=["ea", "pibb"], default="ea", help="default: ea")
+    from cpgjax.algorithms import registry
+
+    ap.add_argument(
+        "--algorithm", choices=list(registry.STRATEGIES), default="ea", help="default: ea"
+    )
     ap.add_argument("--seed-index", type=int, default=0, help="which seed's policy (default: 0)")
     ap.add_argument(
         "--cpg-set", default="nominal", help="nominal, medium or high (default: nominal)"

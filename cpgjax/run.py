@@ -53,7 +53,7 @@ CONFIG_FILE = "config.json"
 
 def build_parser() -> argparse.ArgumentParser:
     from cpgjax import cpg, evaluate, experiments, physics
-    from cpgjax.algorithms import ea
+    from cpgjax.algorithms import ea, registry
 
     p = argparse.ArgumentParser(
         prog="python -m cpgjax.run",
@@ -68,9 +68,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--algorithm",
-        choices=["ea", "pibb", "both"],
+        type=str,
         default=None,
-        help="which method to train (default: both)",
+        help="which method(s) to train, comma-separated: "
+        + ", ".join(registry.STRATEGIES)
+        + "; both: the paper's ea and pibb (default: both)",
     )
     p.add_argument(
         "--seeds",
@@ -312,6 +314,23 @@ BYTES_PER_EPISODE_STEP = 1024
 """A generous bound on the memory one episode-step of a batch costs (signal, kernels, actions)."""
 
 
+def _algorithms(value: str) -> list[str]:
+    """``--algorithm``: comma-separated registered names, or ``both`` (the paper's two)."""
+    from cpgjax import experiments
+
+    names = [n.strip() for n in value.split(",") if n.strip()]
+    out = []
+    for n in names or [value]:
+        for m in experiments.ALGORITHMS if n == "both" else [n]:
+            try:
+                experiments.check_algorithm(m)
+            except ValueError as e:
+                raise UsageError(f"--algorithm: {e}") from None
+            if m not in out:
+                out.append(m)
+    return out
+
+
 def _check_out_writable(out: Path) -> None:
     """UsageError unless ``out`` (or the folder it would be created in) is writable."""
     import os
@@ -408,7 +427,7 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
     opts = _options(args)
     out: Path = opts["out"]
     main = distributed.is_main()
-    algs = list(experiments.ALGORITHMS) if opts["algorithm"] == "both" else [opts["algorithm"]]
+    algs = _algorithms(opts["algorithm"])
     backend = physics.resolve_backend(opts["backend"])
     why = physics.choose_backend()[1] if opts["backend"] == "auto" else "asked for (--backend)"
     record = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}

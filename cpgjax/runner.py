@@ -25,6 +25,7 @@ import numpy as np
 
 from cpgjax import distributed
 from cpgjax import trainer as trainer_lib
+from cpgjax.algorithms import registry
 
 log = logging.getLogger(__name__)
 
@@ -367,7 +368,7 @@ def run_group(
     best_params = distributed.gather(tr.best(state))
     results = []
     for i, c in enumerate(configs):
-        init_evals = c.ea.pop_size if c.algorithm == "ea" else 0
+        init_evals = registry.get(c.algorithm).init_evaluations(c)
         env_steps = (init_evals + evals[i] * np.arange(1, total + 1)) * steps
         results.append(
             RunResult(c, seeds, best[i], mean[i], wall, env_steps, best_params[i], state[i])

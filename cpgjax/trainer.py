@@ -25,7 +25,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import evaluate, experiments
-from cpgjax.algorithms import Algorithm, Metrics, ea, pibb
+from cpgjax.algorithms import Algorithm, Metrics, ea, evosax_es, pibb, registry
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +39,7 @@ class TrainConfig:
     backend: str = "auto"
     ea: ea.EAConfig = ea.EAConfig()
     pibb: pibb.PIBBConfig = pibb.PIBBConfig()
+    es: evosax_es.ESConfig = evosax_es.ESConfig()
     protocol: experiments.Protocol = experiments.Protocol()
 
     def __post_init__(self):
@@ -72,20 +73,18 @@ class TrainState(NamedTuple):
 
 
 def build_algorithm(config: TrainConfig) -> Algorithm:
-    """The configured algorithm, closed over its fitness function."""
+    """The configured strategy (:mod:`cpgjax.algorithms.registry`), closed over its fitness."""
     ec = config.eval_config
-    fitness = functools.partial(evaluate.fitness, ec)
-    init_theta = functools.partial(evaluate.init_theta, config=ec)
-    if config.algorithm == "ea":
-        own_sets = config.protocol.cpg_assignment == "individual" and len(ec.cpg_sets) > 1
-        return ea.make(
-            config.ea,
-            fitness,
-            lambda k: init_theta(k),
-            project=functools.partial(evaluate.project, ec),
-            n_sets=len(ec.cpg_sets) if own_sets else 0,
-        )
-    return pibb.make(config.pibb, fitness, lambda k: init_theta(k))
+    own_sets = config.protocol.cpg_assignment == "individual" and len(ec.cpg_sets) > 1
+    build = registry.Build(
+        config,
+        functools.partial(evaluate.fitness, ec),
+        functools.partial(evaluate.init_theta, config=ec),
+        functools.partial(evaluate.project, ec),
+        len(ec.cpg_sets) if own_sets else 0,
+        evaluate.dim(ec),
+    )
+    return registry.get(config.algorithm).make(build)
 
 
 SEED_LIMIT = 2**64

@@ -118,6 +118,7 @@ def test_every_seed_has_its_own_key():
         (["--eval-episodes", 10**9], ["--eval-episodes=1000000000", "allowed"]),
         (["--window", 2**70], ["--window=1180591620717411303424 is out of range"]),
         (["--devices", 2], ["--devices=2 is for the mjx backend", "allowed: --devices 1"]),
+        (["--algorithm", "ea,cma"], ["--algorithm: unknown algorithm 'cma'; allowed: ea, pibb"]),
     ],
 )
 def test_bad_values_are_refused_before_anything_is_written(tmp_path, capsys, args, words):

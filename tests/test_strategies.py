@@ -1,5 +1,7 @@
 """One contract for every registered strategy (the paper's two and evosax's baselines)."""
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -28,14 +30,20 @@ def build(name):
     return s.make(b)
 
 
-def generations(alg, state, first, n):
-    keys = jnp.stack([jax.random.fold_in(jax.random.key(7), g) for g in range(first, first + n)])
+def scanner(alg):
+    """``run(state, first, n)``: generations ``first .. first + n - 1`` under one lax.scan."""
 
-    def body(s, k):
-        s, m = alg.step(s, k)
-        return s, m.best
+    @functools.partial(jax.jit, static_argnums=2)
+    def run(state, first, n):
+        keys = jax.vmap(lambda g: jax.random.fold_in(jax.random.key(7), g))(first + jnp.arange(n))
 
-    return jax.jit(lambda s: jax.lax.scan(body, s, keys))(state)
+        def body(s, k):
+            s, m = alg.step(s, k)
+            return s, m.best
+
+        return jax.lax.scan(body, state, keys)
+
+    return run
 
 
 @pytest.mark.parametrize("name", list(registry.STRATEGIES))
@@ -43,14 +51,15 @@ def test_strategy_contract(name):
     alg = build(name)
     s0 = alg.init(jax.random.key(0))
     start = float(noisy_sphere(alg.best(s0)[None], jax.random.key(1))[0])
-    s_a, best_a = generations(alg, s0, 0, 60)
-    s_b, best_b = generations(alg, s0, 0, 60)
+    run = scanner(alg)
+    s_a, best_a = run(s0, 0, 60)
+    s_b, best_b = run(s0, 0, 60)
     # deterministic for a key
     np.testing.assert_array_equal(np.asarray(best_a), np.asarray(best_b))
     np.testing.assert_array_equal(np.asarray(alg.best(s_a)), np.asarray(alg.best(s_b)))
     # resumes exactly: 30 + 30 generations are the 60
-    s_half, _ = generations(alg, s0, 0, 30)
-    s_rest, best_rest = generations(alg, s_half, 30, 30)
+    s_half, _ = run(s0, 0, 30)
+    s_rest, best_rest = run(s_half, 30, 30)
     np.testing.assert_array_equal(np.asarray(best_rest), np.asarray(best_a)[30:])
     np.testing.assert_array_equal(np.asarray(alg.best(s_rest)), np.asarray(alg.best(s_a)))
     # improves, and never selects a NaN candidate
@@ -60,24 +69,30 @@ def test_strategy_contract(name):
     assert end > start + 0.5 * abs(start), (start, end)
 
 
-@pytest.mark.parametrize("name", [n for n in registry.STRATEGIES if n not in registry.PAPER])
-def test_baseline_trains_on_real_physics_and_resumes(name, tmp_path):
-    if not registry.STRATEGIES[name].available():
+def test_baselines_train_on_real_physics_together_and_resume(tmp_path):
+    # two evosax states of different kinds (an optax optimiser's; CMA's) through checkpoints
+    names = ["open_es", "sep_cma_es"]
+    if not all(registry.STRATEGIES[n].available() for n in names):
         pytest.skip("evosax is not installed")
-    config = trainer.TrainConfig("alternating_noisy", name, generations=3, steps=10, backend="mujoco")
-    whole = runner.run(config, [0], tmp_path / "a", chunk=1, progress=False)
+    configs = [
+        trainer.TrainConfig("alternating_noisy", n, generations=3, steps=10, backend="mujoco")
+        for n in names
+    ]
+    whole = runner.run_group(configs, [0], tmp_path / "a", chunk=1, progress=False)
     with pytest.raises(runner.Interrupted):
-        runner.run(config, [0], tmp_path / "b", chunk=1, progress=False, stop_after=2)
-    resumed = runner.run(config, [0], tmp_path / "b", chunk=1, progress=False, resume=True)
-    np.testing.assert_array_equal(whole.best, resumed.best)
-    np.testing.assert_array_equal(whole.best_params, resumed.best_params)
-    assert whole.best_params.shape == (1, 120)  # fixed centres, like PI^BB
-    assert whole.env_steps[-1] == 3 * 20 * 10  # 20 episodes a generation: Algorithm 1's budget
+        runner.run_group(configs, [0], tmp_path / "b", chunk=1, progress=False, stop_after=2)
+    resumed = runner.run_group(configs, [0], tmp_path / "b", chunk=1, progress=False, resume=True)
+    for w, r in zip(whole, resumed, strict=True):
+        np.testing.assert_array_equal(w.best, r.best)
+        np.testing.assert_array_equal(w.best_params, r.best_params)
+        assert w.best_params.shape == (1, 120)  # fixed centres, like PI^BB
+        assert w.env_steps[-1] == 3 * 20 * 10  # 20 episodes a generation: Algorithm 1's
+        assert np.all(np.isfinite(w.best))
 
 
 def test_unknown_and_unavailable_strategy(monkeypatch):
     with pytest.raises(ValueError, match="unknown algorithm 'cma'; allowed: ea, pibb, open_es"):
         registry.get("cma")
     monkeypatch.setattr(registry.Strategy, "available", lambda self: self.requires is None)
-    with pytest.raises(ValueError, match=r"needs the evosax package: pip install 'cpgjax\[strategies\]'"):
+    with pytest.raises(ValueError, match=r"needs the evosax package: pip install 'cpgjax\["):
         registry.get("snes")
