@@ -246,7 +246,8 @@ def _options(args: argparse.Namespace) -> dict:
     opts["experiment"], opts["out"] = args.experiment, out
     base = experiments.PROTOCOLS[opts["protocol"]]
     for field in ("noise", "cpg_assignment", "start_phase"):
-        if opts[field] is None:
+        # a named protocol on the command line sets what no flag of its own sets
+        if field not in given and (opts[field] is None or "protocol" in given):
             opts[field] = getattr(base, field)
     from cpgjax.algorithms import ea
 
