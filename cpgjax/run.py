@@ -45,15 +45,33 @@ DEFAULTS = dict(
     noise=None,
     cpg_assignment=None,
     start_phase=None,
-    mutation_fraction=None,
-    mutation_sigma=None,
 )
 CONFIG_FILE = "config.json"
 
 
+def strategy_settings() -> dict:
+    """``prefix -> settings dataclass`` of the strategies: the CLI's flags come from these."""
+    from cpgjax.algorithms import ea, evosax_es, pibb
+
+    return {"ea": ea.EAConfig, "pibb": pibb.PIBBConfig, "es": evosax_es.ESConfig}
+
+
+def _setting_fields():
+    """``(prefix, dataclass, field, option name)`` of every strategy setting."""
+    import dataclasses
+
+    for prefix, cls in strategy_settings().items():
+        for f in dataclasses.fields(cls):
+            yield prefix, cls, f, f"{prefix}_{f.name}"
+
+
+ALIASES = {"ea_mutation_fraction": "--mutation-fraction", "ea_mutation_sigma": "--mutation-sigma"}
+DEFAULTS.update({name: None for *_, name in _setting_fields()})
+
+
 def build_parser() -> argparse.ArgumentParser:
     from cpgjax import cpg, evaluate, experiments, physics
-    from cpgjax.algorithms import ea, registry
+    from cpgjax.algorithms import registry
 
     p = argparse.ArgumentParser(
         prog="python -m cpgjax.run",
@@ -177,19 +195,21 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="a new individual's first episode: random phase, or fixed (the a1 maximum)",
     )
-    g.add_argument(
-        "--mutation-fraction",
-        type=float,
-        default=None,
-        help="EA: fraction of parameters a child mutates "
-        f"(default {ea.EAConfig.mutation_fraction})",
+    g = p.add_argument_group(
+        "strategy settings",
+        "every field of the strategies' settings (EAConfig, PIBBConfig, ESConfig); the "
+        "defaults are the paper's (Table I) and, for the evosax baselines, ESConfig's",
     )
-    g.add_argument(
-        "--mutation-sigma",
-        type=float,
-        default=None,
-        help=f"EA: std of a mutation (default {ea.EAConfig.mutation_sigma})",
-    )
+    for _, cls, f, name in _setting_fields():
+        flags = ["--" + name.replace("_", "-")] + ([ALIASES[name]] if name in ALIASES else [])
+        g.add_argument(
+            *flags,
+            dest=name,
+            type=type(f.default),
+            default=None,
+            metavar="N" if isinstance(f.default, int) else "X",
+            help=f"{cls.__name__}.{f.name} (default {f.default})",
+        )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     p.add_argument(
         "--devices",
@@ -249,17 +269,10 @@ def _options(args: argparse.Namespace) -> dict:
         # a named protocol on the command line sets what no flag of its own sets
         if field not in given and (opts[field] is None or "protocol" in given):
             opts[field] = getattr(base, field)
-    from cpgjax.algorithms import ea
-
-    for field in ("mutation_fraction", "mutation_sigma"):
-        if opts[field] is None:
-            opts[field] = getattr(ea.EAConfig, field)
-    try:
-        ea.EAConfig(
-            mutation_fraction=opts["mutation_fraction"], mutation_sigma=opts["mutation_sigma"]
-        )
-    except ValueError as e:
-        raise UsageError(f"--{str(e).replace('_', '-')}") from None
+    for _, _, f, name in _setting_fields():
+        if opts[name] is None:
+            opts[name] = f.default
+    strategy_configs(opts)  # validates them
     backend = physics.resolve_backend(opts["backend"])
     if opts["seeds"] is None:
         opts["seeds"] = 2 if backend == "mujoco" else 10
@@ -313,6 +326,20 @@ MAX_GENERATIONS = 1_000_000
 MAX_STEPS = 1_000_000
 BYTES_PER_EPISODE_STEP = 1024
 """A generous bound on the memory one episode-step of a batch costs (signal, kernels, actions)."""
+
+
+def strategy_configs(opts: dict) -> dict:
+    """``prefix -> settings instance`` from resolved options; UsageError naming the flag."""
+    out = {}
+    for prefix, cls in strategy_settings().items():
+        values = {
+            f: opts[n] for p, _, field, n in _setting_fields() if p == prefix for f in [field.name]
+        }
+        try:
+            out[prefix] = cls(**values)
+        except ValueError as e:
+            raise UsageError(f"--{prefix}-{str(e).replace('_', '-')}") from None
+    return out
 
 
 def _algorithms(value: str) -> list[str]:
@@ -439,9 +466,8 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
         solver = dict(iterations=opts["mjx_iterations"], ls_iterations=opts["mjx_ls_iterations"])
         mjx.set_options(mjx.MJXOptions(**solver))
     protocol = experiments.Protocol(opts["noise"], opts["cpg_assignment"], opts["start_phase"])
-    mutation = trainer.ea.EAConfig(
-        mutation_fraction=opts["mutation_fraction"], mutation_sigma=opts["mutation_sigma"]
-    )
+    settings = strategy_configs(opts)
+    mutation = settings["ea"]
     configs = [
         trainer.TrainConfig(
             name,
@@ -449,7 +475,9 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
             opts["generations"],
             opts["steps"],
             backend,
-            ea=mutation,
+            ea=settings["ea"],
+            pibb=settings["pibb"],
+            es=settings["es"],
             protocol=protocol,
         )
         for name in names
@@ -547,6 +575,8 @@ def _write_outputs(
         "protocol": dataclasses.asdict(first.config.protocol),
         "protocol_name": opts["protocol"],
         "ea": dataclasses.asdict(first.config.ea),
+        "pibb": dataclasses.asdict(first.config.pibb),
+        "es": dataclasses.asdict(first.config.es),
         "algorithms": {},
     }
     table = []

@@ -269,3 +269,28 @@ def test_ctrl_c_while_compiling_exits_130(tmp_path):
     _, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, err[-2000:]
     assert "Traceback" not in err and "interrupted" in err
+
+
+# -- one source of configuration ---------------------------------------------------------
+
+
+def test_every_strategy_setting_is_a_flag_with_the_dataclass_default(tmp_path):
+    import dataclasses
+
+    parser = run.build_parser()
+    flags = {o for a in parser._actions for o in a.option_strings}
+    args = parser.parse_args(["nominal", "--out", str(tmp_path / "x")])
+    opts = run._options(args)
+    settings = run.strategy_configs(opts)
+    for prefix, cls in run.strategy_settings().items():
+        for f in dataclasses.fields(cls):
+            assert f"--{prefix}-{f.name.replace('_', '-')}" in flags
+        assert settings[prefix] == cls()  # the defaults are the dataclasses' own
+    args = parser.parse_args(["nominal", "--pibb-sigma0", "0.1", "--es-population", "8"])
+    settings = run.strategy_configs(run._options(args))
+    assert settings["pibb"].sigma0 == 0.1 and settings["es"].population == 8
+
+
+def test_bad_strategy_setting_names_its_flag(tmp_path, capsys):
+    code = cli("nominal", *TINY, "--ea-mutation-fraction", 0, "--out", tmp_path / "r")
+    one_line_error(capsys, code, "--ea-mutation-fraction=0.0 is out of range; allowed: (0, 1]")
