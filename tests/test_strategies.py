@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpgjax import runner, trainer
+from cpgjax import trainer
 from cpgjax.algorithms import registry
 
 DIM = 12
@@ -69,7 +69,7 @@ def test_strategy_contract(name):
     assert end > start + 0.5 * abs(start), (start, end)
 
 
-def test_baselines_train_on_real_physics_together_and_resume(tmp_path):
+def test_baselines_train_on_real_physics_together_and_resume(resumes_exactly):
     # two evosax states of different kinds (an optax optimiser's; CMA's) through checkpoints
     names = ["open_es", "sep_cma_es"]
     if not all(registry.STRATEGIES[n].available() for n in names):
@@ -78,13 +78,8 @@ def test_baselines_train_on_real_physics_together_and_resume(tmp_path):
         trainer.TrainConfig("alternating_noisy", n, generations=3, steps=10, backend="mujoco")
         for n in names
     ]
-    whole = runner.run_group(configs, [0], tmp_path / "a", chunk=1, progress=False)
-    with pytest.raises(runner.Interrupted):
-        runner.run_group(configs, [0], tmp_path / "b", chunk=1, progress=False, stop_after=2)
-    resumed = runner.run_group(configs, [0], tmp_path / "b", chunk=1, progress=False, resume=True)
-    for w, r in zip(whole, resumed, strict=True):
-        np.testing.assert_array_equal(w.best, r.best)
-        np.testing.assert_array_equal(w.best_params, r.best_params)
+    whole, _ = resumes_exactly(configs, 2, chunk=1)
+    for w in whole:
         assert w.best_params.shape == (1, 120)  # fixed centres, like PI^BB
         assert w.env_steps[-1] == 3 * 20 * 10  # 20 episodes a generation: Algorithm 1's
         assert np.all(np.isfinite(w.best))

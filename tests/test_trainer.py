@@ -133,17 +133,11 @@ def test_group_equals_each_member_alone():
     assert len({float(m.best[0, -1]) for m in metrics}) == 4  # the members really differ
 
 
-def test_group_resume_equals_uninterrupted(tmp_path):
+def test_group_resume_equals_uninterrupted(tmp_path, resumes_exactly):
     members = [cfg("ea", gens=5), cfg("pibb", "nominal", gens=5)]
-    whole = runner.run_group(members, [0], tmp_path / "a", chunk=2, progress=False)
-    with pytest.raises(runner.Interrupted):
-        runner.run_group(members, [0], tmp_path / "b", chunk=2, progress=False, stop_after=3)
-    resumed = runner.run_group(members, [0], tmp_path / "b", chunk=2, progress=False, resume=True)
-    for w, r in zip(whole, resumed, strict=True):
-        np.testing.assert_array_equal(w.best, r.best)
-        np.testing.assert_array_equal(w.best_params, r.best_params)
+    resumes_exactly(members, 3, chunk=2)
     with pytest.raises(runner.RunError, match="another configuration"):
-        runner.run_group(members[::-1], [0], tmp_path / "b", progress=False, resume=True)
+        runner.run_group(members[::-1], [0], tmp_path / "cut", progress=False, resume=True)
 
 
 def test_bad_group():

@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpgjax import cpg, physics, rbfn, runner, trainer
+from cpgjax import cpg, physics, rbfn, trainer
 from cpgjax import halfcheetah as hc
 
 pw = pytest.importorskip("cpgjax.physics.warp", reason="warp-lang is not installed")
@@ -72,14 +72,10 @@ def test_diverged_and_overflowed_episodes_are_nan(monkeypatch, caplog):
     assert "overflowed in 5 episode(s)" in caplog.text
 
 
-def test_trainer_on_warp_resumes_exactly(tmp_path):
+def test_trainer_on_warp_resumes_exactly(resumes_exactly):
     config = trainer.TrainConfig("nominal", "pibb", generations=4, steps=15, backend="warp")
-    whole = runner.run(config, [0], tmp_path / "a", progress=False, chunk=2)
-    with pytest.raises(runner.Interrupted):
-        runner.run(config, [0], tmp_path / "b", progress=False, chunk=2, stop_after=2)
-    resumed = runner.run(config, [0], tmp_path / "b", progress=False, chunk=2, resume=True)
-    np.testing.assert_array_equal(whole.best, resumed.best)
-    np.testing.assert_array_equal(whole.best_params, resumed.best_params)
+    (whole,), _ = resumes_exactly([config], 2, chunk=2)
+    assert np.all(np.isfinite(whole.best))
 
 
 @pytest.mark.parametrize(
