@@ -65,6 +65,7 @@ def test_diverged_and_overflowed_episodes_are_nan(monkeypatch, caplog):
     # buffers for one contact and one constraint row per world: a falling cheetah needs more
     acts, qp, qv = controllers(5, 30, key=4)
     monkeypatch.setattr(pw, "buffer_sizes", lambda m: (1, 1))
+    monkeypatch.setattr(pw, "_EPISODES", {})  # new data, sized by the patched function
     monkeypatch.setattr(pw, "_WARNED", type(pw._WARNED)())
     with caplog.at_level(logging.WARNING, logger="cpgjax.physics.warp"):
         r = np.asarray(jax.jit(lambda *x: hc.episode_return(*x, backend="warp"))(acts, qp, qv))

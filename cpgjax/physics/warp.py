@@ -312,6 +312,8 @@ class Episodes:
 
 _EPISODES: dict[tuple, Episodes] = {}
 _LOCK = threading.Lock()
+CACHE_SIZE = 8
+"""Batch shapes whose MJWarp data stay allocated (a training run uses two or three)."""
 
 
 def episodes(morph: Morphology, nworld: int, steps: int, device, graph: str) -> Episodes:
@@ -319,6 +321,8 @@ def episodes(morph: Morphology, nworld: int, steps: int, device, graph: str) -> 
     key = (morph, nworld, steps, str(device), graph)
     with _LOCK:
         if key not in _EPISODES:
+            while len(_EPISODES) >= CACHE_SIZE:  # the oldest shape gives its memory back
+                _EPISODES.pop(next(iter(_EPISODES)))
             _EPISODES[key] = Episodes(morph, nworld, steps, device, graph)
         return _EPISODES[key]
 
