@@ -322,7 +322,8 @@ def episodes(morph: Morphology, nworld: int, steps: int, device, graph: str) -> 
     with _LOCK:
         if key not in _EPISODES:
             while len(_EPISODES) >= CACHE_SIZE:  # the oldest shape gives its memory back
-                _EPISODES.pop(next(iter(_EPISODES)))
+                old = _EPISODES.pop(next(iter(_EPISODES)))
+                wp.synchronize_device(old.device)  # after the work queued on it is done
             _EPISODES[key] = Episodes(morph, nworld, steps, device, graph)
         return _EPISODES[key]
 
