@@ -152,21 +152,19 @@ def simulate(config: EvalConfig, ep: Episodes) -> Outcome:
 
 
 def rollout(
-    config: EvalConfig, theta: jax.Array, key: jax.Array, set_index: jax.Array | None = None
-) -> Outcome:
-    """Simulate ``theta[N, D]``: one episode each (see :func:`episodes`)."""
-    return simulate(config, episodes(config, theta, key, set_index))
-
-
-def fitness(
     config: EvalConfig,
     theta: jax.Array,
     key: jax.Array,
     set_index: jax.Array | None = None,
     fresh: jax.Array | None = None,
-) -> jax.Array:
+) -> Outcome:
+    """Simulate ``theta[N, D]``: one episode each (see :func:`episodes`)."""
+    return simulate(config, episodes(config, theta, key, set_index, fresh))
+
+
+def fitness(config: EvalConfig, theta: jax.Array, key: jax.Array, set_index=None, fresh=None):
     """Episode returns ``[N]`` of ``theta[N, D]`` (higher is better; see :func:`episodes`)."""
-    return simulate(config, episodes(config, theta, key, set_index, fresh)).ret
+    return rollout(config, theta, key, set_index, fresh).ret
 
 
 def assess(

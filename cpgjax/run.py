@@ -330,13 +330,13 @@ BYTES_PER_EPISODE_STEP = 1024
 
 def strategy_configs(opts: dict) -> dict:
     """``prefix -> settings instance`` from resolved options; UsageError naming the flag."""
+    values: dict[str, dict] = {prefix: {} for prefix in strategy_settings()}
+    for prefix, _, f, name in _setting_fields():
+        values[prefix][f.name] = opts[name]
     out = {}
     for prefix, cls in strategy_settings().items():
-        values = {
-            f: opts[n] for p, _, field, n in _setting_fields() if p == prefix for f in [field.name]
-        }
         try:
-            out[prefix] = cls(**values)
+            out[prefix] = cls(**values[prefix])
         except ValueError as e:
             raise UsageError(f"--{prefix}-{str(e).replace('_', '-')}") from None
     return out
