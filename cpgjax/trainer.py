@@ -73,12 +73,11 @@ class TrainState(NamedTuple):
 
 
 def build_algorithm(config: TrainConfig) -> Algorithm:
-    """The configured strategy (:mod:`cpgjax.algorithms.registry`), closed over its fitness."""
+    """The configured strategy (:mod:`cpgjax.algorithms.registry`); the trainer evaluates."""
     ec = config.eval_config
     own_sets = config.protocol.cpg_assignment == "individual" and len(ec.cpg_sets) > 1
     build = registry.Build(
         config,
-        functools.partial(evaluate.fitness, ec),
         functools.partial(evaluate.init_theta, config=ec),
         functools.partial(evaluate.project, ec),
         len(ec.cpg_sets) if own_sets else 0,
@@ -168,20 +167,29 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
     algs = tuple(build_algorithm(c) for c in configs)
     ecs = tuple(c.eval_config for c in configs)
 
-    def init_one(raw_key: jax.Array):
-        key = jax.random.fold_in(jax.random.wrap_key_data(raw_key), 0)
-        return tuple(TrainState(a.init(key), raw_key, jnp.int32(0)) for a in algs)
-
-    def step_all(states, _):
-        asks = [a.ask(s.alg, _generation_key(s)) for a, s in zip(algs, states, strict=True)]
+    def evaluate_together(members, asks):
+        """Returns of the asks of ``members`` (indices), all in one physics call."""
         eps = [
-            evaluate.episodes(ec, q.candidates, q.key, q.set_index, q.fresh)
-            for ec, q in zip(ecs, asks, strict=True)
+            evaluate.episodes(ecs[i], q.candidates, q.key, q.set_index, q.fresh)
+            for i, q in zip(members, asks, strict=True)
         ]
         batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *eps)
         ret = evaluate.simulate(ecs[0], batch).ret
-        sizes = np.cumsum([q.candidates.shape[0] for q in asks])[:-1]
-        rets = jnp.split(ret, sizes)
+        return jnp.split(ret, np.cumsum([q.candidates.shape[0] for q in asks])[:-1])
+
+    def init_one(raw_key: jax.Array):
+        key = jax.random.fold_in(jax.random.wrap_key_data(raw_key), 0)
+        states = [a.init(key) for a in algs]
+        members = [i for i, a in enumerate(algs) if a.init_ask is not None]
+        if members:
+            asks = [algs[i].init_ask(states[i], key) for i in members]
+            for i, q, f in zip(members, asks, evaluate_together(members, asks), strict=True):
+                states[i] = algs[i].init_tell(states[i], q, f)
+        return tuple(TrainState(s, raw_key, jnp.int32(0)) for s in states)
+
+    def step_all(states, _):
+        asks = [a.ask(s.alg, _generation_key(s)) for a, s in zip(algs, states, strict=True)]
+        rets = evaluate_together(range(len(algs)), asks)
         out = [a.tell(s.alg, q, f) for a, s, q, f in zip(algs, states, asks, rets, strict=True)]
         new = tuple(
             TrainState(o[0], s.key, s.generation + 1) for o, s in zip(out, states, strict=True)

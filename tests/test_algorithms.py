@@ -1,3 +1,4 @@
+import functools
 import math
 
 import jax
@@ -74,10 +75,10 @@ def test_pibb_weights_hand_worked():
 
 def test_pibb_update_hand_worked():
     cfg = pibb.PIBBConfig(n_rollouts=3, sigma0=0.5, decay=0.9, h=10.0)
-    alg = pibb.make(cfg, sphere, lambda k: jnp.zeros(4), theta0=jnp.zeros(4))
-    state = alg.init(jax.random.key(0))
+    alg = pibb.make(cfg, lambda k: jnp.zeros(4), theta0=jnp.zeros(4))
+    state = alg.start(jax.random.key(0), sphere)
     key = jax.random.key(3)
-    new, metrics = alg.step(state, key)
+    new, metrics = alg.step(state, key, sphere)
     k_eps, k_eval = jax.random.split(key)
     eps = 0.5 * np.asarray(jax.random.normal(k_eps, (3, 4)))
     f = np.asarray(sphere(jnp.asarray(eps), k_eval))
@@ -96,19 +97,20 @@ def test_summarise_ignores_nan():
 
 
 def _run(alg, gens, key=0):
-    state = alg.init(jax.random.key(key))
+    state = alg.start(jax.random.key(key), sphere)
     keys = jax.random.split(jax.random.key(key + 1), gens)
-    return jax.jit(lambda s, k: jax.lax.scan(alg.step, s, k))(state, keys)
+    step = functools.partial(alg.step, fitness=sphere)
+    return jax.jit(lambda s, k: jax.lax.scan(step, s, k))(state, keys)
 
 
 def test_ea_learns_the_sphere_and_scan_equals_loop():
-    alg = ea.make(ea.EAConfig(mutation_sigma=0.1), sphere, lambda k: jax.random.normal(k, (8,)))
+    alg = ea.make(ea.EAConfig(mutation_sigma=0.1), lambda k: jax.random.normal(k, (8,)))
     state, m = _run(alg, 300)
     assert float(m.best[-1]) > float(m.best[0]) + 5.0
     assert float(m.best[-1]) > -0.5
     # a Python loop over the jitted step gives the same numbers as lax.scan
-    s = alg.init(jax.random.key(0))
-    step = jax.jit(alg.step)
+    s = alg.start(jax.random.key(0), sphere)
+    step = jax.jit(functools.partial(alg.step, fitness=sphere))
     for k in jax.random.split(jax.random.key(1), 300):
         s, _ = step(s, k)
     np.testing.assert_allclose(np.asarray(s.population), np.asarray(state.population), rtol=1e-6)
@@ -116,7 +118,7 @@ def test_ea_learns_the_sphere_and_scan_equals_loop():
 
 def test_ea_population_stays_sorted_and_sized():
     alg = ea.make(
-        ea.EAConfig(pop_size=6, n_children=4), sphere, lambda k: jax.random.normal(k, (5,))
+        ea.EAConfig(pop_size=6, n_children=4), lambda k: jax.random.normal(k, (5,))
     )
     state, m = _run(alg, 5)
     f = np.asarray(state.fitness)
@@ -125,7 +127,7 @@ def test_ea_population_stays_sorted_and_sized():
 
 
 def test_pibb_learns_the_sphere():
-    alg = pibb.make(pibb.PIBBConfig(sigma0=0.3, decay=0.99), sphere, lambda k: jnp.zeros(8))
+    alg = pibb.make(pibb.PIBBConfig(sigma0=0.3, decay=0.99), lambda k: jnp.zeros(8))
     state, m = _run(alg, 300)
     assert float(sphere(state.theta[None], jax.random.key(9))[0]) > -0.5
     assert float(m.best[-1]) > float(m.best[0]) + 4.0
@@ -157,8 +159,8 @@ def test_ea_individuals_keep_their_cpg_set():
         return -jnp.sum(theta**2, axis=1) + bonus
 
     cfg = ea.EAConfig(pop_size=4, n_children=4)
-    alg = ea.make(cfg, fitness, lambda k: jax.random.normal(k, (3,)), n_sets=3)
-    state = alg.init(jax.random.key(0))
+    alg = ea.make(cfg, lambda k: jax.random.normal(k, (3,)), n_sets=3)
+    state = alg.start(jax.random.key(0), fitness)
     assert state.sets.shape == (4,) and bool(jnp.all(seen[0][1]))  # all new at init
     for g in range(5):
         q = alg.ask(state, jax.random.key(g + 1))
@@ -169,6 +171,6 @@ def test_ea_individuals_keep_their_cpg_set():
         np.testing.assert_array_equal(state.sets, np.asarray(q.set_index)[order[:4]])
     assert len(set(np.asarray(state.sets).tolist())) >= 1
     # without per-individual sets the state carries none and asks for none
-    plain = ea.make(cfg, fitness, lambda k: jax.random.normal(k, (3,)))
-    s = plain.init(jax.random.key(0))
+    plain = ea.make(cfg, lambda k: jax.random.normal(k, (3,)))
+    s = plain.start(jax.random.key(0), fitness)
     assert s.sets is None and plain.ask(s, jax.random.key(1)).set_index is None

@@ -25,7 +25,7 @@ def build(name):
         pytest.skip(f"{name} needs {s.requires}")
     config = trainer.TrainConfig("nominal", name, backend="mujoco")
     b = registry.Build(
-        config, noisy_sphere, lambda k: jax.random.normal(k, (DIM,)) - 1.0, lambda t: t, 0, DIM
+        config, lambda k: jax.random.normal(k, (DIM,)) - 1.0, lambda t: t, 0, DIM
     )
     return s.make(b)
 
@@ -38,7 +38,7 @@ def scanner(alg):
         keys = jax.vmap(lambda g: jax.random.fold_in(jax.random.key(7), g))(first + jnp.arange(n))
 
         def body(s, k):
-            s, m = alg.step(s, k)
+            s, m = alg.step(s, k, noisy_sphere)
             return s, m.best
 
         return jax.lax.scan(body, state, keys)
@@ -49,7 +49,7 @@ def scanner(alg):
 @pytest.mark.parametrize("name", list(registry.STRATEGIES))
 def test_strategy_contract(name):
     alg = build(name)
-    s0 = alg.init(jax.random.key(0))
+    s0 = alg.start(jax.random.key(0), noisy_sphere)
     start = float(noisy_sphere(alg.best(s0)[None], jax.random.key(1))[0])
     run = scanner(alg)
     s_a, best_a = run(s0, 0, 60)

@@ -1,3 +1,4 @@
+import jax
 import numpy as np
 import pytest
 
@@ -131,6 +132,20 @@ def test_group_equals_each_member_alone():
         np.testing.assert_array_equal(m.mean, m1.mean)
         np.testing.assert_array_equal(b, tr.best(s1))
     assert len({float(m.best[0, -1]) for m in metrics}) == 4  # the members really differ
+
+
+def test_group_evaluates_every_members_first_population_in_one_call(monkeypatch):
+    calls = []
+    simulate = trainer.evaluate.simulate
+    monkeypatch.setattr(
+        trainer.evaluate, "simulate", lambda c, ep: calls.append(ep.actions.shape) or simulate(c, ep)
+    )
+    members = [cfg("ea", "nominal_fixed", gens=1), cfg("pibb", gens=1), cfg("ea", gens=1)]
+    states = trainer.make_group(members).init([0])
+    assert calls == [(20, STEPS, 6)]  # both EA populations (10 each), nothing for PI^BB
+    for c, s in zip(members, states, strict=True):
+        alone = trainer.make_train(c).init([0])
+        jax.tree_util.tree_map(np.testing.assert_array_equal, s, alone)
 
 
 def test_group_resume_equals_uninterrupted(tmp_path, resumes_exactly):

@@ -1,14 +1,14 @@
 """Black-box optimisers of CPG-RBFN controllers, as pure ``init`` / ``step`` pairs.
 
-Each algorithm is built by a factory that closes over its static config and a fitness
-function ``fitness(theta[N, D], key) -> [N]`` (higher is better) and returns an
-:class:`Algorithm`: ``init(key) -> state`` and ``step(state, key) -> (state, metrics)``.
-``step`` is jittable, makes exactly one batched fitness call, and works under ``vmap``
-(over seeds) and ``lax.scan`` (over generations).
-
-``step`` is ``tell(state, q, fitness(q.candidates, q.key))`` with ``q = ask(state, key)``:
-the two halves let a caller evaluate several algorithms' candidates in one physics
-call (:func:`cpgjax.trainer.make_group`) and get exactly what ``step`` computes.
+Each algorithm is built by a factory that closes over its static config and returns an
+:class:`Algorithm` of pure functions; it never sees the fitness function.  The caller
+evaluates: ``q = ask(state, key)``, then ``tell(state, q, f)`` with
+``f = fitness(q.candidates, q.key, q.set_index, q.fresh)`` (higher is better).  An
+algorithm whose first state needs evaluations (the EA's initial population) says so with
+``init_ask`` / ``init_tell``.  So a caller can batch the candidates of several algorithms
+into one physics call, the first generation's included (:func:`cpgjax.trainer.make_group`).
+:meth:`Algorithm.start` and :meth:`Algorithm.step` are the one-algorithm shorthands; all
+of it is jittable and works under ``vmap`` (over seeds) and ``lax.scan`` (over generations).
 """
 
 from __future__ import annotations
@@ -42,20 +42,34 @@ class Ask(NamedTuple):
 
 
 class Algorithm(NamedTuple):
-    """A pure optimiser: ``init(key) -> state``, ``step(state, key) -> (state, Metrics)``."""
+    """A pure optimiser that asks for evaluations and is told their fitness."""
 
     name: str
-    init: Callable[[jax.Array], Any]
+    init: Callable[[jax.Array], Any]  # key -> state (no evaluation)
     ask: Callable[[Any, jax.Array], Ask]
     tell: Callable[[Any, Ask, jax.Array], tuple[Any, Metrics]]  # (state, ask, fitness [N])
     best: Callable[[Any], jax.Array]  # state -> best flat parameters found so far
     evaluations_per_step: int
-    fitness: Fitness
+    init_ask: Callable[[Any, jax.Array], Ask] | None = None  # (state, init's key): None: none
+    init_tell: Callable[[Any, Ask, jax.Array], Any] | None = None  # -> the first state
 
-    def step(self, state: Any, key: jax.Array) -> tuple[Any, Metrics]:
-        """One generation: ask, evaluate the candidates, tell."""
+    def start(self, key: jax.Array, fitness: Fitness) -> Any:
+        """The first state, its evaluations (if any) done with ``fitness``."""
+        state = self.init(key)
+        if self.init_ask is None:
+            return state
+        q = self.init_ask(state, key)
+        return self.init_tell(state, q, evaluate(fitness, q))
+
+    def step(self, state: Any, key: jax.Array, fitness: Fitness) -> tuple[Any, Metrics]:
+        """One generation: ask, evaluate the candidates with ``fitness``, tell."""
         q = self.ask(state, key)
-        return self.tell(state, q, self.fitness(q.candidates, q.key, q.set_index, q.fresh))
+        return self.tell(state, q, evaluate(fitness, q))
+
+
+def evaluate(fitness: Fitness, q: Ask) -> jax.Array:
+    """``fitness`` of what ``q`` asks for."""
+    return fitness(q.candidates, q.key, q.set_index, q.fresh)
 
 
 def rank_key(f: jax.Array) -> jax.Array:

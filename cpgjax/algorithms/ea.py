@@ -9,7 +9,7 @@ random.  No crossover.
 
 Evaluation order: parents and children are evaluated together in one batched physics
 call.  The roulette therefore selects on the fitness each survivor got in the previous
-generation's evaluation (the initial population is evaluated once in ``init``), and the
+generation's evaluation (the initial population is evaluated once, ``init_ask``), and the
 sort uses the fresh evaluation of parents and children together.  Each generation costs
 ``pop_size + n_children`` episodes, as in the paper.
 
@@ -32,7 +32,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from cpgjax.algorithms import Algorithm, Ask, Fitness, Metrics, rank_key, summarise
+from cpgjax.algorithms import Algorithm, Ask, Metrics, rank_key, summarise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -103,9 +103,7 @@ def truncate(population: jax.Array, f: jax.Array, n: int) -> tuple[jax.Array, ja
     return population[order], f[order]
 
 
-def make(
-    config: EAConfig, fitness: Fitness, init_theta, project=lambda x: x, n_sets: int = 0
-) -> Algorithm:
+def make(config: EAConfig, init_theta, project=lambda x: x, n_sets: int = 0) -> Algorithm:
     """Algorithm 1 over flat parameters.
 
     ``init_theta(key) -> [D]`` draws one random individual; ``project(theta[N, D])``
@@ -118,10 +116,16 @@ def make(
         return jax.random.randint(jax.random.fold_in(key, 1), (n,), 0, n_sets) if n_sets else None
 
     def init(key: jax.Array) -> EAState:
-        k_pop, k_eval = jax.random.split(key)
+        k_pop, _ = jax.random.split(key)
         pop = jax.vmap(init_theta)(jax.random.split(k_pop, p))
-        sets = draw_sets(k_pop, p)
-        return EAState(pop, fitness(pop, k_eval, sets, jnp.ones(p, bool)), sets)
+        return EAState(pop, jnp.full(p, jnp.nan, pop.dtype), draw_sets(k_pop, p))
+
+    def init_ask(state: EAState, key: jax.Array) -> Ask:
+        _, k_eval = jax.random.split(key)
+        return Ask(state.population, k_eval, None, state.sets, jnp.ones(p, bool))
+
+    def init_tell(state: EAState, q: Ask, f: jax.Array) -> EAState:
+        return state._replace(fitness=f)
 
     def ask(state: EAState, key: jax.Array) -> Ask:
         k_sel, k_mut, k_eval = jax.random.split(key, 3)
@@ -141,4 +145,4 @@ def make(
     def best(state: EAState) -> jax.Array:
         return state.population[0]
 
-    return Algorithm("ea", init, ask, tell, best, p + c, fitness)
+    return Algorithm("ea", init, ask, tell, best, p + c, init_ask, init_tell)

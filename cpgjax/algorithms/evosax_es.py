@@ -20,7 +20,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from cpgjax.algorithms import Algorithm, Ask, Fitness, Metrics, summarise
+from cpgjax.algorithms import Algorithm, Ask, Metrics, summarise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,7 +78,7 @@ class ESState(NamedTuple):
     es: object  # the evosax strategy's state (a flax dataclass pytree)
 
 
-def make(name: str, config: ESConfig, fitness: Fitness, init_theta, dim: int) -> Algorithm:
+def make(name: str, config: ESConfig, init_theta, dim: int) -> Algorithm:
     """The evosax strategy ``name`` (one of :data:`NAMES`) over flat parameters ``[dim]``."""
     if name not in NAMES:
         raise ValueError(f"unknown evosax strategy {name!r}; allowed: {', '.join(NAMES)}")
@@ -104,4 +104,4 @@ def make(name: str, config: ESConfig, fitness: Fitness, init_theta, dim: int) ->
     def best(state: ESState) -> jax.Array:
         return state.es.mean
 
-    return Algorithm(name, init, ask, tell, best, config.population, fitness)
+    return Algorithm(name, init, ask, tell, best, config.population)

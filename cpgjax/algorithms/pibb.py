@@ -17,7 +17,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
-from cpgjax.algorithms import Algorithm, Ask, Fitness, Metrics, summarise
+from cpgjax.algorithms import Algorithm, Ask, Metrics, summarise
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,9 +57,7 @@ def weights(f: jax.Array, h: float) -> jax.Array:
     return jnp.where(total > 0, s / jnp.where(total > 0, total, 1.0), 0.0)
 
 
-def make(
-    config: PIBBConfig, fitness: Fitness, init_theta, theta0: jax.Array | None = None
-) -> Algorithm:
+def make(config: PIBBConfig, init_theta, theta0: jax.Array | None = None) -> Algorithm:
     """PI^BB over flat parameters; ``theta0`` is an optional warm start."""
 
     def init(key: jax.Array) -> PIBBState:
@@ -78,4 +76,4 @@ def make(
     def best(state: PIBBState) -> jax.Array:
         return state.theta  # the learned policy is the mean, not a lucky rollout
 
-    return Algorithm("pibb", init, ask, tell, best, config.n_rollouts, fitness)
+    return Algorithm("pibb", init, ask, tell, best, config.n_rollouts)

@@ -17,7 +17,7 @@ import importlib.util
 from collections.abc import Callable
 from typing import Any
 
-from cpgjax.algorithms import Algorithm, Fitness, ea, evosax_es, pibb
+from cpgjax.algorithms import Algorithm, ea, evosax_es, pibb
 
 
 @dataclasses.dataclass(frozen=True)
@@ -25,7 +25,6 @@ class Build:
     """What a strategy is built from."""
 
     config: Any  # the cpgjax.trainer.TrainConfig (its strategy settings: .ea, .pibb, .es)
-    fitness: Fitness
     init_theta: Callable  # key -> [D] random parameters (the network's init)
     project: Callable  # theta [N, D] -> theta clamped into range
     n_sets: int  # > 0: each individual keeps a CPG set of its own (the protocol)
@@ -49,16 +48,16 @@ class Strategy:
 
 
 def _ea(b: Build) -> Algorithm:
-    return ea.make(b.config.ea, b.fitness, b.init_theta, project=b.project, n_sets=b.n_sets)
+    return ea.make(b.config.ea, b.init_theta, project=b.project, n_sets=b.n_sets)
 
 
 def _pibb(b: Build) -> Algorithm:
-    return pibb.make(b.config.pibb, b.fitness, b.init_theta)
+    return pibb.make(b.config.pibb, b.init_theta)
 
 
 def _evosax(name: str) -> Callable[[Build], Algorithm]:
     def make(b: Build) -> Algorithm:
-        return evosax_es.make(name, b.config.es, b.fitness, b.init_theta, b.dim)
+        return evosax_es.make(name, b.config.es, b.init_theta, b.dim)
 
     return make
 
