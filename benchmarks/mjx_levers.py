@@ -70,13 +70,14 @@ def one(index: int, args) -> dict:
     import physics_throughput as pt
 
     from cpgjax import halfcheetah as hc
+    from cpgjax import physics
     from cpgjax.physics import mjx as pmjx
 
     name, opts, precision, _ = LEVERS[index]
-    pmjx.set_options(pmjx.MJXOptions(**opts))
+    engine = physics.EngineOptions(mjx=pmjx.MJXOptions(**opts))
     if precision:
         jax.config.update("jax_default_matmul_precision", precision)
-    f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx"))
+    f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend="mjx", options=engine))
     acts, qp, qv = pt.inputs(args.batch, args.steps)
     first, best = pt.time_call(functools.partial(f, acts, qp, qv), 2)
     acts, qp, qv = check_inputs(args.policies, args.check_steps)

@@ -50,20 +50,20 @@ def main(argv=None) -> dict:
     ap.add_argument("--separately", action="store_true", help="also time single runs")
     args = ap.parse_args(argv)
     backend = physics.resolve_backend(args.backend)
-    from cpgjax.physics import mjx as pmjx
-
-    pmjx.set_options(pmjx.MJXOptions(iterations=args.iterations, ls_iterations=args.ls_iterations))
+    mjx = physics.MJXOptions(iterations=args.iterations, ls_iterations=args.ls_iterations)
     total = experiments.get("nominal").generations
     gens = total - args.chunk if args.full else args.generations
     configs = [
-        trainer.TrainConfig(e, a, steps=args.steps, backend=backend)
-        for e in experiments.EXPERIMENTS
+        trainer.TrainConfig(
+            e, a, steps=args.steps, backend=backend, engine=physics.EngineOptions(mjx=mjx)
+        )
+        for e in experiments.PAPER
         for a in experiments.ALGORITHMS
     ]
     print(
         f"# paper grid: {len(configs)} runs x {args.seeds} seeds, T={args.steps}, {backend} on "
         f"{jax.devices()[0].device_kind}, JAX {jax.__version__}, {time.strftime('%Y-%m-%d')}, "
-        f"MJX {pmjx.OPTIONS}"
+        f"MJX {mjx}"
     )
     print(
         "| what | episodes per generation | compile s | s per generation | env steps/s | "

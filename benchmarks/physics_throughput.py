@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import cpg, rbfn
+from cpgjax import cpg, physics, rbfn
 from cpgjax import halfcheetah as hc
 from cpgjax.physics import mujoco_c
 
@@ -123,33 +123,28 @@ def raw_mjwarp(acts, qp, qv):
 
 def engines() -> dict:
     """Row label -> (backend family, factory of a timed call on (acts, qp, qv))."""
-    from cpgjax.physics import mjx as pm
 
-    def jitted(backend, before=None, **kw):
+    def jitted(backend, engine=physics.EngineOptions()):
         def make(acts, qp, qv):
-            if before:
-                before()
-            if backend == "warp":
-                from cpgjax.physics import warp as pw
-
-                opts = pw.WarpOptions(**kw)
-                f = jax.jit(lambda a, p, v: pw.final_x(a, p, v, hc.HALF_CHEETAH, opts))
-            else:
-                f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend=backend))
+            f = jax.jit(lambda a, p, v: hc.episode_return(a, p, v, backend=backend, options=engine))
             return functools.partial(f, acts, qp, qv)
 
         return make
 
-    mjx_own = functools.partial(pm.set_options, pm.MJXOptions(while_linesearch=False))
-    mjx_while = functools.partial(pm.set_options, pm.MJXOptions(while_linesearch=True))
+    def opts(**kw):
+        return physics.EngineOptions(
+            mjx=physics.MJXOptions(**kw.get("mjx", {})),
+            warp=physics.WarpOptions(**kw.get("warp", {})),
+        )
+
     return {
         "raw rollout": ("mujoco", raw_rollout),
         "mujoco": ("mujoco", jitted("mujoco")),
         "raw mjwarp": ("warp", raw_mjwarp),
-        "warp": ("warp", jitted("warp", graph="step")),
-        "warp, episode graph": ("warp", jitted("warp", graph="episode")),
-        "mjx": ("mjx", jitted("mjx", mjx_while)),
-        "mjx, its own line search": ("mjx", jitted("mjx", mjx_own)),
+        "warp": ("warp", jitted("warp", opts(warp=dict(graph="step")))),
+        "warp, episode graph": ("warp", jitted("warp", opts(warp=dict(graph="episode")))),
+        "mjx": ("mjx", jitted("mjx", opts(mjx=dict(while_linesearch=True)))),
+        "mjx, its own line search": ("mjx", jitted("mjx", opts(mjx=dict(while_linesearch=False)))),
     }
 
 

@@ -19,7 +19,7 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from cpgjax import cpg, physics, rbfn
-from cpgjax.halfcheetah import HALF_CHEETAH
+from cpgjax.morphologies import HALF_CHEETAH
 
 START_PHASES = ("random", "fixed")
 
@@ -36,6 +36,7 @@ class EvalConfig:
     morph: physics.Morphology = HALF_CHEETAH
     noise_placement: str = "signal"  # or "state" (see cpgjax.cpg)
     start_phase: str = "random"  # or "fixed": a new candidate's episode starts at the a1 max
+    engine: physics.EngineOptions = physics.EngineOptions()  # the backends' own settings
 
     def __post_init__(self):
         if self.noise_placement not in cpg.NOISE_PLACEMENTS:
@@ -59,8 +60,9 @@ class Outcome(NamedTuple):
     """Per-episode results of a batch."""
 
     ret: jax.Array  # [N] episode return (the fitness)
-    velocity: jax.Array  # [N] mean forward velocity, m/s
+    velocity: jax.Array  # [N] mean forward velocity over the steps survived, m/s
     set_index: jax.Array  # [N] CPG set each episode ran on (index into cpg_sets)
+    steps: jax.Array  # [N] steps survived (T unless the morphology terminates early)
 
 
 def param_template(config: EvalConfig) -> rbfn.Params:
@@ -145,10 +147,16 @@ def episodes(
 
 def simulate(config: EvalConfig, ep: Episodes) -> Outcome:
     """Run a batch of episodes (of any configs sharing ``config``'s physics) in one call."""
-    ret, disp = physics.episode_outcome(
-        ep.actions, ep.qpos0, ep.qvel0, morph=config.morph, backend=config.backend
+    ret, terms = physics.episode_outcome(
+        ep.actions,
+        ep.qpos0,
+        ep.qvel0,
+        morph=config.morph,
+        backend=config.backend,
+        options=config.engine,
     )
-    return Outcome(ret, disp / (ep.actions.shape[-2] * config.morph.dt), ep.set_index)
+    velocity = terms.disp / (terms.steps * config.morph.dt)
+    return Outcome(ret, velocity, ep.set_index, terms.steps)
 
 
 def rollout(

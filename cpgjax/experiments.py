@@ -12,6 +12,9 @@ noisy
 ============== ================================= ===== =====================
 
 PI^BB always uses fixed centres.  500 generations (epochs) of 1000-step episodes.
+All four train Half Cheetah; ``ant_nominal``, ``ant_alternating_noisy``,
+``walker2d_nominal`` and ``walker2d_alternating_noisy`` are the same tests on the
+paper's future-work bodies (:mod:`cpgjax.morphologies`).
 
 Where the paper's text and its authors' code differ, a :class:`Protocol` says which
 reading a run follows; the default is the paper's text, ``PROTOCOLS["authors-code"]``
@@ -22,7 +25,7 @@ from __future__ import annotations
 
 import dataclasses
 
-from cpgjax import cpg
+from cpgjax import cpg, morphologies, physics
 from cpgjax.algorithms import registry
 from cpgjax.evaluate import START_PHASES, EvalConfig
 from cpgjax.rbfn import RBFNConfig
@@ -76,6 +79,7 @@ class Experiment:
     ea_learn_centres: bool
     generations: int = 500
     steps: int = 1000
+    morphology: str = "half_cheetah"  # cpgjax.morphologies
 
     def eval_config(
         self,
@@ -85,18 +89,28 @@ class Experiment:
         backend: str = "auto",
         network: RBFNConfig | None = None,
         protocol: Protocol = Protocol(),
+        engine: physics.EngineOptions = physics.EngineOptions(),
+        morphology: str | None = None,
     ) -> EvalConfig:
-        """The evaluation an algorithm trains on in this experiment."""
+        """The evaluation an algorithm trains on in this experiment (``morphology``: its own)."""
         learn = self.ea_learn_centres and check_algorithm(algorithm).learns_centres
-        net = dataclasses.replace(network or RBFNConfig(), learn_centres=learn)
+        morph = morphologies.get(morphology or self.morphology)
+        net = dataclasses.replace(
+            network or RBFNConfig(),
+            learn_centres=learn,
+            n_outputs=morph.sizes[2],
+            delayed_outputs=morph.delayed_outputs,
+        )
         return EvalConfig(
             steps=self.steps if steps is None else steps,
             cpg_sets=self.cpg_sets,
             noise_sigma=self.noise_sigma,
             network=net,
             backend=backend,
+            morph=morph,
             noise_placement=protocol.noise,
             start_phase=protocol.start_phase,
+            engine=engine,
         )
 
 
@@ -131,8 +145,32 @@ EXPERIMENTS: dict[str, Experiment] = {
             0.05,
             ea_learn_centres=True,
         ),
+        *(
+            Experiment(
+                f"{body}_{name}",
+                f"{body}: {what} (the paper's future work)",
+                sets,
+                noise,
+                ea_learn_centres=True,
+                morphology=body,
+            )
+            for body in ("ant", "walker2d")
+            for name, what, sets, noise in (
+                ("nominal", "nominal CPG, EA learns centres", ("nominal",), 0.0),
+                (
+                    "alternating_noisy",
+                    "random CPG set per evaluation, signal noise 0.05",
+                    cpg.SET_NAMES,
+                    0.05,
+                ),
+            )
+        ),
     )
 }
+
+PAPER = ("nominal_fixed", "nominal", "alternating", "alternating_noisy")
+"""The paper's four tests (what ``python -m cpgjax.run all`` trains); the others are Ant's
+and Walker2d's."""
 
 
 def get(name: str) -> Experiment:

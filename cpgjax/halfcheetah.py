@@ -8,35 +8,19 @@ Reset: ``qpos = init_qpos + U(-0.1, 0.1)``, ``qvel = 0.1 N(0, 1)``.
 
 from __future__ import annotations
 
-import os
-
 import jax
 
 from cpgjax import physics
+from cpgjax.morphologies import HALF_CHEETAH
 
 
-def _xml_path() -> str:
-    import gymnasium
-
-    return os.path.join(
-        os.path.dirname(gymnasium.__file__), "envs", "mujoco", "assets", "half_cheetah.xml"
-    )
-
-
-HALF_CHEETAH = physics.Morphology(
-    name="half_cheetah",
-    xml_path=_xml_path(),
-    frame_skip=5,
-    ctrl_cost_weight=0.1,
-    forward_reward_weight=1.0,
-    reset_noise_scale=0.1,
-    x_index=0,
-)
-
-
-def episode_return(actions, qpos0, qvel0, *, backend: str = "auto") -> jax.Array:
+def episode_return(
+    actions, qpos0, qvel0, *, backend: str = "auto", options=physics.EngineOptions()
+) -> jax.Array:
     """HalfCheetah-v5 return of open-loop episodes: ``[B, T, 6], [B, 9], [B, 9] -> [B]``."""
-    return physics.episode_return(actions, qpos0, qvel0, morph=HALF_CHEETAH, backend=backend)
+    return physics.episode_return(
+        actions, qpos0, qvel0, morph=HALF_CHEETAH, backend=backend, options=options
+    )
 
 
 def reset_state(keys: jax.Array) -> tuple[jax.Array, jax.Array]:

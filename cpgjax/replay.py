@@ -1,4 +1,6 @@
-"""Replay a trained policy in the real client: Gymnasium's own ``HalfCheetah-v5``.
+"""Replay a trained policy in the real client: Gymnasium's own environment of its body.
+
+The run's morphology names it (``HalfCheetah-v5``, ``Ant-v5`` or ``Walker2d-v5``).
 
 ``python -m cpgjax.replay RUN_DIR`` loads a run's best policy, builds one episode's
 actions and initial state exactly as training does (same key: same warm-up, noise and
@@ -24,10 +26,12 @@ class Replay:
     cpgjax_return: float
     frames: list  # RGB arrays, when rendering was asked for
     distance: float  # forward displacement in metres (Gymnasium)
+    steps: int = 0  # steps Gymnasium ran before it terminated the episode (or all)
+    gym_id: str = ""
 
 
 def load_policy(run_dir: Path, algorithm: str, seed_index: int):
-    """``(theta [D], experiment name, steps)`` of a run's best policy."""
+    """``(theta [D], experiment name, steps, morphology or None)`` of a run's best policy."""
     from cpgjax import io
 
     cfg_path = run_dir / "config.json"
@@ -44,7 +48,7 @@ def load_policy(run_dir: Path, algorithm: str, seed_index: int):
             f"--seed-index={seed_index} is out of range; allowed: 0..{len(thetas) - 1}"
         )
     steps = cfg.get("steps") or 1000
-    return thetas[seed_index], cfg["experiment"], int(steps)
+    return thetas[seed_index], cfg["experiment"], int(steps), cfg.get("morphology")
 
 
 def replay(
@@ -58,20 +62,20 @@ def replay(
     key: int = 0,
     render_every: int = 0,
     size: tuple[int, int] = (240, 320),
+    morphology: str | None = None,
 ) -> Replay:
-    """Drive Gymnasium's HalfCheetah-v5 with the policy; compare with cpgjax's return."""
+    """Drive the body's Gymnasium environment with the policy; compare with cpgjax's return."""
     import gymnasium as gym
     import jax
     import jax.numpy as jnp
 
     from cpgjax import cpg, evaluate, experiments, physics
-    from cpgjax import halfcheetah as hc
 
     exp = experiments.get(experiment)
     if cpg_set not in cpg.SET_NAMES:
         raise ValueError(f"unknown CPG set {cpg_set!r}; allowed: {', '.join(cpg.SET_NAMES)}")
     ec = dataclasses.replace(
-        exp.eval_config(algorithm, steps=steps, backend="mujoco"),
+        exp.eval_config(algorithm, steps=steps, backend="mujoco", morphology=morphology),
         cpg_sets=cpg.SET_NAMES,
         noise_sigma=exp.noise_sigma if noise_sigma is None else noise_sigma,
     )
@@ -79,10 +83,13 @@ def replay(
     ep = evaluate.episodes(
         ec, theta, jax.random.key(key), jnp.array([cpg.SET_NAMES.index(cpg_set)])
     )
-    ours = float(hc.episode_return(ep.actions, ep.qpos0, ep.qvel0, backend="mujoco")[0])
+    morph = ec.morph
+    ours = float(
+        physics.episode_return(ep.actions, ep.qpos0, ep.qvel0, morph=morph, backend="mujoco")[0]
+    )
 
     with physics.captured_warnings():  # gymnasium compiles the same XML: same deprecation note
-        env = gym.make("HalfCheetah-v5")
+        env = gym.make(morph.gym_id)
     env.reset(seed=key)
     env.unwrapped.set_state(
         np.asarray(ep.qpos0[0], np.float64), np.asarray(ep.qvel0[0], np.float64)
@@ -93,19 +100,28 @@ def replay(
     if render_every:
         import mujoco
 
-        renderer = mujoco.Renderer(env.unwrapped.model, *size)
-    total = 0.0
+        model = env.unwrapped.model
+        renderer = mujoco.Renderer(model, *size)
+        has_track = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track") >= 0
+        camera = "track" if has_track else mujoco.MjvCamera()
+        if not has_track:  # follow the torso from the side
+            camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+            camera.trackbodyid, camera.distance, camera.elevation = 1, 4.0, -15.0
+    total, survived = 0.0, 0
     for t, a in enumerate(np.asarray(ep.actions[0])):
-        _, r, _, _, _ = env.step(a)
+        _, r, terminated, _, _ = env.step(a)
         total += float(r)
+        survived += 1
         if renderer is not None and t % render_every == 0:
-            renderer.update_scene(env.unwrapped.data, camera="track")
+            renderer.update_scene(env.unwrapped.data, camera=camera)
             frames.append(renderer.render().copy())
+        if terminated:
+            break
     distance = float(env.unwrapped.data.qpos[0]) - x0
     if renderer is not None:
         renderer.close()
     env.close()
-    return Replay(total, ours, frames, distance)
+    return Replay(total, ours, frames, distance, survived, morph.gym_id)
 
 
 def write_video(path: Path, frames, fps: int = 20) -> Path:
@@ -177,7 +193,7 @@ def main(argv=None) -> int:
             raise ValueError(f"--noise={args.noise} is out of range; allowed: >= 0")
         if args.every < 1:
             raise ValueError(f"--every={args.every} is out of range; allowed: >= 1")
-        theta, exp, steps = load_policy(args.run_dir, args.algorithm, args.seed_index)
+        theta, exp, steps, body = load_policy(args.run_dir, args.algorithm, args.seed_index)
         render = args.every if (args.video or args.strip) else 0
         r = replay(
             theta,
@@ -188,6 +204,7 @@ def main(argv=None) -> int:
             noise_sigma=args.noise,
             key=args.key,
             render_every=render,
+            morphology=body,
         )
     except ValueError as e:
         print(f"cpgjax.replay: error: {e}", file=sys.stderr)
@@ -196,9 +213,12 @@ def main(argv=None) -> int:
         f"{exp}/{args.algorithm} seed index {args.seed_index}, CPG set {args.cpg_set}, "
         f"{steps} steps"
     )
-    print(f"  Gymnasium HalfCheetah-v5 return: {r.gym_return:.4f}")
-    print(f"  cpgjax return:                   {r.cpgjax_return:.4f}")
-    print(f"  distance {r.distance:.2f} m, mean velocity {r.distance / (steps * 0.05):.2f} m/s")
+    from cpgjax import morphologies
+
+    dt = morphologies.get(body or "half_cheetah").dt
+    print(f"  Gymnasium {r.gym_id} return: {r.gym_return:.4f} ({r.steps} steps)")
+    print(f"  cpgjax return: {r.cpgjax_return:.4f}")
+    print(f"  distance {r.distance:.2f} m, mean velocity {r.distance / (r.steps * dt):.2f} m/s")
     if args.video:
         print(f"  video: {write_video(args.video, r.frames)}")
     if args.strip:

@@ -158,10 +158,16 @@ def gait(runs: Path, out: Path) -> list[Path]:
         d = next((runs / e for e in FIGURES if (runs / e / "best_params_ea.npz").exists()), None)
         if d is None:
             return []
-    theta, exp, steps = replay.load_policy(d, "ea", 0)
+    theta, exp, steps, body = replay.load_policy(d, "ea", 0)
     try:
         r = replay.replay(
-            theta, exp, "ea", steps=min(steps, 300), cpg_set="nominal", render_every=3
+            theta,
+            exp,
+            "ea",
+            steps=min(steps, 300),
+            cpg_set="nominal",
+            render_every=3,
+            morphology=body,
         )
     except Exception as e:  # no GL context on this machine
         print(f"cpgjax.report: gait not rendered ({str(e).splitlines()[0][:120]})", file=sys.stderr)

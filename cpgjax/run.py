@@ -41,6 +41,8 @@ DEFAULTS = dict(
     window=20,
     mjx_iterations=None,
     mjx_ls_iterations=None,
+    warp_graph=None,
+    morphology=None,
     protocol="paper",
     noise=None,
     cpg_assignment=None,
@@ -70,19 +72,20 @@ DEFAULTS.update({name: None for *_, name in _setting_fields()})
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from cpgjax import cpg, evaluate, experiments, physics
+    from cpgjax import cpg, evaluate, experiments, morphologies, physics
     from cpgjax.algorithms import registry
 
     p = argparse.ArgumentParser(
         prog="python -m cpgjax.run",
-        description="Train CPG-RBFN Half Cheetah controllers with the paper's EA and PI^BB.",
+        description="Train open-loop CPG-RBFN locomotion controllers (Half Cheetah, Ant, "
+        "Walker2d) with the paper's EA and PI^BB, or any registered strategy.",
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
         "experiment",
         help="one of: "
         + ", ".join(experiments.EXPERIMENTS)
-        + "; or all: every experiment into --out/<name> (default runs/), then the report",
+        + "; or all: the paper's four into --out/<name> (default runs/), then the report",
     )
     p.add_argument(
         "--algorithm",
@@ -164,6 +167,19 @@ def build_parser() -> argparse.ArgumentParser:
         default=None,
         help="mjx only: line-search iterations per solver iteration (default: the model's, 50); "
         "fewer are much faster on a GPU and change results slightly (benchmarks/README.md)",
+    )
+    p.add_argument(
+        "--morphology",
+        choices=list(morphologies.MORPHOLOGIES),
+        default=None,
+        help="the body to train (default: the experiment's; Half Cheetah for the paper's four)",
+    )
+    p.add_argument(
+        "--warp-graph",
+        choices=list(physics.WARP_GRAPHS),
+        default=None,
+        help="warp only: one CUDA graph per env step (step, default) or per episode; "
+        "results are the same",
     )
     g = p.add_argument_group(
         "protocol",
@@ -296,6 +312,8 @@ def _options(args: argparse.Namespace) -> dict:
     if solver and backend != "mjx":
         flag = "--" + solver[0].replace("_", "-")
         raise UsageError(f"{flag} applies to the mjx backend only; the backend is {backend}")
+    if opts["warp_graph"] is not None and backend != "warp":
+        raise UsageError(f"--warp-graph applies to the warp backend only; the backend is {backend}")
     if opts["seed"] + opts["seeds"] > SEED_LIMIT:
         raise UsageError(
             f"--seed={opts['seed']} with --seeds={opts['seeds']} runs past seed 2**64 - 1; "
@@ -436,7 +454,7 @@ def _main(argv) -> int:
     if args.experiment != "all":
         _run(args, [args.experiment])
         return 0
-    out = _run(args, list(experiments.EXPERIMENTS))
+    out = _run(args, list(experiments.PAPER))
     if distributed.is_main():
         print(f"report:  {report.write(out, out / 'report')}")
     return 0
@@ -460,11 +478,12 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
     why = physics.choose_backend()[1] if opts["backend"] == "auto" else "asked for (--backend)"
     record = {k: (str(v) if isinstance(v, Path) else v) for k, v in opts.items()}
     devices = args.devices
-    if backend == "mjx":
-        from cpgjax.physics import mjx
-
-        solver = dict(iterations=opts["mjx_iterations"], ls_iterations=opts["mjx_ls_iterations"])
-        mjx.set_options(mjx.MJXOptions(**solver))
+    engine = physics.EngineOptions(
+        physics.MJXOptions(
+            iterations=opts["mjx_iterations"], ls_iterations=opts["mjx_ls_iterations"]
+        ),
+        physics.WarpOptions(opts["warp_graph"] or "step"),
+    )
     protocol = experiments.Protocol(opts["noise"], opts["cpg_assignment"], opts["start_phase"])
     settings = strategy_configs(opts)
     mutation = settings["ea"]
@@ -479,6 +498,8 @@ def _run(args: argparse.Namespace, names: list[str]) -> Path:
             pibb=settings["pibb"],
             es=settings["es"],
             protocol=protocol,
+            engine=engine,
+            morphology=opts["morphology"],
         )
         for name in names
         for a in algs

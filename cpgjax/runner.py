@@ -62,10 +62,13 @@ def fingerprint(config: trainer_lib.TrainConfig, seeds) -> dict:
     d.pop("generations")
     d["steps"] = config.eval_config.steps
     d["backend"] = trainer_lib.evaluate.physics.resolve_backend(config.backend)
-    if d["backend"] == "mjx":  # solver settings change the numbers
-        from cpgjax.physics import mjx
-
-        d["mjx"] = dataclasses.asdict(mjx.OPTIONS)
+    d.pop("morphology")  # by its resolved name; Half Cheetah's runs predate the field
+    body = config.eval_config.morph.name
+    if body != "half_cheetah":
+        d["morphology"] = body
+    engine = d.pop("engine")
+    if d["backend"] == "mjx":  # solver settings change the numbers; warp's launch mode does not
+        d["mjx"] = engine["mjx"]
     d["seeds"] = [int(s) for s in seeds]
     return json.loads(json.dumps(d))
 

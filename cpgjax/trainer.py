@@ -41,17 +41,17 @@ class TrainConfig:
     pibb: pibb.PIBBConfig = pibb.PIBBConfig()
     es: evosax_es.ESConfig = evosax_es.ESConfig()
     protocol: experiments.Protocol = experiments.Protocol()
+    engine: evaluate.physics.EngineOptions = evaluate.physics.EngineOptions()
+    morphology: str | None = None  # None: the experiment's (Half Cheetah for the paper's)
 
     def __post_init__(self):
-        exp = experiments.get(self.experiment)
+        experiments.get(self.experiment)
         experiments.check_algorithm(self.algorithm)
         if self.generations is not None and self.generations < 1:
             raise ValueError(f"generations={self.generations} is out of range; allowed: >= 1")
         if self.steps is not None and self.steps < 1:
             raise ValueError(f"steps={self.steps} is out of range; allowed: >= 1")
-        exp.eval_config(
-            self.algorithm, steps=self.steps, backend=self.backend, protocol=self.protocol
-        )
+        _ = self.eval_config  # validates the combination
 
     @property
     def n_generations(self) -> int:
@@ -60,7 +60,12 @@ class TrainConfig:
     @property
     def eval_config(self) -> evaluate.EvalConfig:
         return experiments.get(self.experiment).eval_config(
-            self.algorithm, steps=self.steps, backend=self.backend, protocol=self.protocol
+            self.algorithm,
+            steps=self.steps,
+            backend=self.backend,
+            protocol=self.protocol,
+            engine=self.engine,
+            morphology=self.morphology,
         )
 
 

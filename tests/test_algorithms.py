@@ -117,9 +117,7 @@ def test_ea_learns_the_sphere_and_scan_equals_loop():
 
 
 def test_ea_population_stays_sorted_and_sized():
-    alg = ea.make(
-        ea.EAConfig(pop_size=6, n_children=4), lambda k: jax.random.normal(k, (5,))
-    )
+    alg = ea.make(ea.EAConfig(pop_size=6, n_children=4), lambda k: jax.random.normal(k, (5,)))
     state, m = _run(alg, 5)
     f = np.asarray(state.fitness)
     assert state.population.shape == (6, 5) and np.all(np.diff(f) <= 0)

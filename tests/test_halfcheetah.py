@@ -121,13 +121,13 @@ def test_backends_agree_on_average_in_float32():
 
 def test_callable_under_jit_vmap_scan_with_one_batched_call(monkeypatch):
     calls = []
-    real = mujoco_c.Simulator.final_x
+    real = mujoco_c.Simulator.terms
 
     def spy(self, actions, qpos0, qvel0):
         calls.append(actions.shape[0])
         return real(self, actions, qpos0, qvel0)
 
-    monkeypatch.setattr(mujoco_c.Simulator, "final_x", spy)
+    monkeypatch.setattr(mujoco_c.Simulator, "terms", spy)
     s, b, t = 3, 4, 20
     acts = jax.random.uniform(jax.random.key(0), (s, b, t, 6), minval=-1, maxval=1)
     qp, qv = hc.reset_state(jax.random.split(jax.random.key(1), s * b))

@@ -29,7 +29,7 @@ def run_dir(tmp_path_factory):
 
 @pytest.mark.parametrize("alg,cpg_set,noise", [("ea", "high", None), ("pibb", "nominal", 0.0)])
 def test_gymnasium_return_equals_cpgjax_return(run_dir, alg, cpg_set, noise):
-    theta, exp, steps = replay.load_policy(run_dir, alg, 1)
+    theta, exp, steps, _ = replay.load_policy(run_dir, alg, 1)
     assert (exp, steps) == ("alternating_noisy", 60)
     r = replay.replay(theta, exp, alg, steps=steps, cpg_set=cpg_set, noise_sigma=noise, key=3)
     assert r.gym_return == pytest.approx(r.cpgjax_return, rel=1e-5, abs=1e-4)
@@ -44,7 +44,7 @@ def test_cli_renders_headless(run_dir, tmp_path, capsys):
     text = capsys.readouterr().out
     assert "Gymnasium HalfCheetah-v5 return" in text and "cpgjax return" in text
     assert gif.read_bytes()[:6] == b"GIF89a" and strip.read_bytes()[:4] == b"\x89PNG"
-    theta, exp, _ = replay.load_policy(run_dir, "ea", 0)
+    theta, exp, _, _ = replay.load_policy(run_dir, "ea", 0)
     r = replay.replay(theta, exp, "ea", steps=12, render_every=4)
     assert len(r.frames) == 3 and r.frames[0].shape == (240, 320, 3)
     assert np.asarray(r.frames[0]).std() > 5  # a real picture, not a blank buffer

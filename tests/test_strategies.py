@@ -24,9 +24,7 @@ def build(name):
     if not s.available():
         pytest.skip(f"{name} needs {s.requires}")
     config = trainer.TrainConfig("nominal", name, backend="mujoco")
-    b = registry.Build(
-        config, lambda k: jax.random.normal(k, (DIM,)) - 1.0, lambda t: t, 0, DIM
-    )
+    b = registry.Build(config, lambda k: jax.random.normal(k, (DIM,)) - 1.0, lambda t: t, 0, DIM)
     return s.make(b)
 
 

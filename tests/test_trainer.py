@@ -137,9 +137,12 @@ def test_group_equals_each_member_alone():
 def test_group_evaluates_every_members_first_population_in_one_call(monkeypatch):
     calls = []
     simulate = trainer.evaluate.simulate
-    monkeypatch.setattr(
-        trainer.evaluate, "simulate", lambda c, ep: calls.append(ep.actions.shape) or simulate(c, ep)
-    )
+
+    def counted(c, ep):
+        calls.append(ep.actions.shape)
+        return simulate(c, ep)
+
+    monkeypatch.setattr(trainer.evaluate, "simulate", counted)
     members = [cfg("ea", "nominal_fixed", gens=1), cfg("pibb", gens=1), cfg("ea", gens=1)]
     states = trainer.make_group(members).init([0])
     assert calls == [(20, STEPS, 6)]  # both EA populations (10 each), nothing for PI^BB

@@ -109,12 +109,31 @@ def test_mjx_while_linesearch_is_bit_identical_to_mjx_own():
     acts, qp, qv = controllers(4, 12)
     out = {}
     for flag in (False, True):
-        pm.set_options(pm.MJXOptions(while_linesearch=flag))
-        try:
-            out[flag] = np.asarray(
-                jax.jit(lambda *x: pm.final_x(*x, hc.HALF_CHEETAH))(acts, qp, qv)
-            )
-        finally:
-            pm.set_options(pm.MJXOptions())
+        opts = pm.MJXOptions(while_linesearch=flag)
+        out[flag] = np.asarray(
+            jax.jit(lambda *x, o=opts: pm.final_x(*x, hc.HALF_CHEETAH, o))(acts, qp, qv)
+        )
     np.testing.assert_array_equal(out[True], out[False])
     assert np.all(np.isfinite(out[True]))
+
+
+def test_engine_options_are_configuration_not_process_state():
+    from cpgjax import runner, trainer
+    from cpgjax.physics import mjx as pm
+
+    few = physics.EngineOptions(mjx=physics.MJXOptions(iterations=3, ls_iterations=2))
+    assert (
+        pm.model(hc.HALF_CHEETAH, few.mjx).opt.iterations,
+        pm.model(hc.HALF_CHEETAH).opt.iterations,
+    ) == (3, 100)
+    base = trainer.TrainConfig("nominal", "ea", backend="mjx")
+    cut = trainer.TrainConfig("nominal", "ea", backend="mjx", engine=few)
+    assert cut.eval_config.engine == few and base.eval_config.engine == physics.EngineOptions()
+    assert runner.fingerprint(cut, [0])["mjx"]["iterations"] == 3
+    assert runner.fingerprint(base, [0]) != runner.fingerprint(cut, [0])
+    # on the C engine the mjx settings change nothing, so they do not change the fingerprint
+    c_base = trainer.TrainConfig("nominal", "ea", backend="mujoco")
+    c_cut = trainer.TrainConfig("nominal", "ea", backend="mujoco", engine=few)
+    assert runner.fingerprint(c_base, [0]) == runner.fingerprint(c_cut, [0])
+    with pytest.raises(ValueError, match="mjx iterations=0 is out of range"):
+        physics.MJXOptions(iterations=0)

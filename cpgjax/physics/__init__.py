@@ -1,9 +1,17 @@
 """Physics backends: open-loop episode returns of a MuJoCo locomotion model.
 
 A :class:`Morphology` names a MuJoCo model and the Gymnasium-style forward-locomotion
-reward around it (``forward_weight * dx/dt - ctrl_cost_weight * |a|^2`` per step, no
-early termination).  For an open-loop controller the return only needs the final x
-position and the actions, so no backend keeps per-step data.
+reward around it: per step ``forward_weight * dx/dt + healthy_reward * healthy -
+ctrl_cost_weight * |a|^2 - contact_cost_weight * |clip(cfrc_ext)|^2``, and, where it
+terminates when unhealthy, the episode ends at the first unhealthy step (that step still
+counts, without its healthy reward), as Gymnasium's ``env.step`` does.
+
+No backend keeps the trajectory.  Each returns per episode the :class:`Terms` the
+return is made of: the forward displacement up to the last counted step, the sum of
+squared actions, the counted and the healthy steps, and the summed contact term.  For a
+morphology without per-step terms (Half Cheetah) these need only the final x; the
+others are accumulated inside the simulation loop (mjx, warp) or from the C engine's
+per-chunk state buffer.
 
 Three backends compute :func:`episode_return`, all callable from inside ``jax.jit``,
 ``jax.vmap`` and ``lax.scan`` (one call simulates the whole batch, also under vmap):
@@ -25,6 +33,7 @@ import contextlib
 import dataclasses
 import functools
 import logging
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
@@ -35,11 +44,63 @@ from cpgjax._checks import check_finite, check_shape
 log = logging.getLogger(__name__)
 
 BACKENDS = ("auto", "mujoco", "warp", "mjx")
+WARP_GRAPHS = ("step", "episode", "none")
+
+
+@dataclasses.dataclass(frozen=True)
+class MJXOptions:
+    """``mjx`` speed settings.  ``unroll`` and ``while_linesearch`` keep the dynamics identical;
+    ``iterations`` / ``ls_iterations`` below the model's change results slightly."""
+
+    unroll: int = 1  # unroll of the scan over environment steps
+    iterations: int | None = None  # solver iterations (None: the model's own)
+    ls_iterations: int | None = None  # line-search iterations (None: the model's own)
+    while_linesearch: bool = True  # line search as a while_loop (same results, fewer steps)
+
+    def __post_init__(self):
+        for name in ("unroll", "iterations", "ls_iterations"):
+            v = getattr(self, name)
+            if v is not None and v < 1:
+                raise ValueError(f"mjx {name}={v} is out of range; allowed: >= 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class WarpOptions:
+    """How ``warp`` launches the episodes on a CUDA device (no effect on a CPU or on results)."""
+
+    graph: str = "step"  # "step": one CUDA graph per env step; "episode": one per episode
+
+    def __post_init__(self):
+        if self.graph not in WARP_GRAPHS:
+            raise ValueError(
+                f"warp graph={self.graph!r} is unknown; allowed: {', '.join(WARP_GRAPHS)}"
+            )
+
+
+@dataclasses.dataclass(frozen=True)
+class EngineOptions:
+    """Per-backend settings, part of an evaluation's configuration (no process-wide state)."""
+
+    mjx: MJXOptions = MJXOptions()
+    warp: WarpOptions = WarpOptions()
+
+
+@dataclasses.dataclass(frozen=True)
+class Bound:
+    """``low < qpos[index] < high`` (``<=`` when ``inclusive``): one healthy condition."""
+
+    index: int
+    low: float
+    high: float
+    inclusive: bool = False
+
+
+RESET_QVEL = ("normal", "uniform")
 
 
 @dataclasses.dataclass(frozen=True)
 class Morphology:
-    """A MuJoCo model and its forward-locomotion reward and reset distribution."""
+    """A MuJoCo model, its forward-locomotion reward, termination and reset distribution."""
 
     name: str
     xml_path: str
@@ -48,6 +109,46 @@ class Morphology:
     forward_reward_weight: float = 1.0
     reset_noise_scale: float = 0.1
     x_index: int = 0  # qpos entry whose displacement is rewarded
+    gym_id: str = ""  # Gymnasium's environment of the same model and reward
+    reset_qvel: str = "normal"  # qvel0 + s N(0, 1), or + U(-s, s)
+    healthy_reward: float = 0.0
+    healthy_bounds: tuple[Bound, ...] = ()  # healthy: every bound holds ...
+    healthy_finite: bool = False  # ... and (if set) qpos and qvel are finite
+    terminate_when_unhealthy: bool = False
+    contact_cost_weight: float = 0.0
+    contact_force_range: tuple[float, float] = (-1.0, 1.0)
+    # x read from this body's xpos as Gymnasium reads it after mj_step (None: qpos[x_index]);
+    # after a Runge-Kutta step that is the position of its last stage, not the new qpos
+    x_body: int | None = None
+    delayed_outputs: tuple[int, ...] = ()  # actuators driven half a CPG period later
+
+    def __post_init__(self):
+        if self.reset_qvel not in RESET_QVEL:
+            raise ValueError(
+                f"reset_qvel={self.reset_qvel!r} is unknown; allowed: {', '.join(RESET_QVEL)}"
+            )
+        if self.frame_skip < 1:
+            raise ValueError(f"frame_skip={self.frame_skip} is out of range; allowed: >= 1")
+
+    @property
+    def per_step(self) -> bool:
+        """Whether the return needs more than the final x (health or contact terms)."""
+        return bool(self.healthy_bounds or self.healthy_finite or self.contact_cost_weight)
+
+    def healthy(self, qpos, qvel, xp=jnp):
+        """Healthy flags of states ``qpos [..., nq]``, ``qvel [..., nv]`` (NumPy or JAX)."""
+        ok = xp.ones(qpos.shape[:-1], bool)
+        for b in self.healthy_bounds:
+            q = qpos[..., b.index]
+            ok = ok & ((b.low <= q) & (q <= b.high) if b.inclusive else (b.low < q) & (q < b.high))
+        if self.healthy_finite:
+            ok = ok & xp.all(xp.isfinite(qpos), axis=-1) & xp.all(xp.isfinite(qvel), axis=-1)
+        return ok
+
+    def contact_term(self, cfrc_ext, xp=jnp):
+        """``sum(clip(cfrc_ext, range)^2)`` over bodies and components ``[..., nbody, 6]``."""
+        lo, hi = self.contact_force_range
+        return xp.sum(xp.square(xp.clip(cfrc_ext, lo, hi)), axis=(-2, -1))
 
     def model(self) -> mujoco.MjModel:
         """The compiled model (cached; compile warnings go to the log, not the terminal)."""
@@ -134,27 +235,77 @@ def resolve_backend(backend: str) -> str:
 
 
 def reset_state(key: jax.Array, morph: Morphology) -> tuple[jax.Array, jax.Array]:
-    """Gymnasium's reset: ``qpos0 + U(-s, s)``, ``qvel0 + s N(0, 1)`` with s the noise scale."""
+    """Gymnasium's reset: ``qpos0 + U(-s, s)``, ``qvel0 + s N(0, 1)`` (or ``+ U(-s, s)``)."""
     m = morph.model()
     kp, kv = jax.random.split(key)
     s = morph.reset_noise_scale
     qpos = jnp.asarray(m.qpos0) + jax.random.uniform(kp, (m.nq,), minval=-s, maxval=s)
-    qvel = s * jax.random.normal(kv, (m.nv,))
+    if morph.reset_qvel == "uniform":
+        qvel = jax.random.uniform(kv, (m.nv,), minval=-s, maxval=s)
+    else:
+        qvel = s * jax.random.normal(kv, (m.nv,))
     return qpos.astype(jnp.result_type(float)), qvel.astype(jnp.result_type(float))
 
 
-def episode_outcome(
+def normalized_quaternions(qpos: jax.Array, morph: Morphology) -> jax.Array:
+    """``qpos [..., nq]`` with every free or ball joint's quaternion scaled to unit length.
+
+    Gymnasium's reset adds noise to the quaternion too; MuJoCo's C engine normalises it
+    where it reads it (and after each step), the GPU engines read it as it is, so they
+    are given the normalised one (the same rotation: the C engine's trajectory).
+    """
+    m = morph.model()
+    starts = [
+        int(m.jnt_qposadr[j]) + (3 if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 0)
+        for j in range(m.njnt)
+        if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL)
+    ]
+    for i in starts:
+        q = qpos[..., i : i + 4]
+        qpos = qpos.at[..., i : i + 4].set(q / jnp.linalg.norm(q, axis=-1, keepdims=True))
+    return qpos
+
+
+class Terms(NamedTuple):
+    """What a backend returns per episode ``[B]``; the return is made of these."""
+
+    disp: jax.Array  # forward displacement up to the last counted step (NaN: diverged)
+    ctrl: jax.Array  # sum of squared actions over the counted steps
+    steps: jax.Array  # steps counted: T, or the first unhealthy one where it terminates
+    healthy: jax.Array  # counted steps that ended healthy
+    contact: jax.Array  # sum over the counted steps of Morphology.contact_term
+
+
+def full_terms(disp, actions, morph: Morphology) -> Terms:
+    """:class:`Terms` of episodes that count every step (no per-step terms)."""
+    dtype = disp.dtype
+    t = actions.shape[-2]
+    ctrl = jnp.sum(actions.astype(dtype) ** 2, axis=(-2, -1))
+    return Terms(disp, ctrl, jnp.full_like(disp, t), jnp.zeros_like(disp), jnp.zeros_like(disp))
+
+
+def episode_reward(terms: Terms, morph: Morphology) -> jax.Array:
+    """The episode return from its :class:`Terms`."""
+    ret = morph.forward_reward_weight * terms.disp / morph.dt - morph.ctrl_cost_weight * terms.ctrl
+    if morph.healthy_reward:
+        ret = ret + morph.healthy_reward * terms.healthy
+    if morph.contact_cost_weight:
+        ret = ret - morph.contact_cost_weight * terms.contact
+    return ret
+
+
+def episode_terms(
     actions: jax.Array,
     qpos0: jax.Array,
     qvel0: jax.Array,
     *,
     morph: Morphology,
     backend: str = "auto",
-) -> tuple[jax.Array, jax.Array]:
-    """``(return [B], forward displacement [B])`` of open-loop episodes ``[B, T, nu]``.
+    options: EngineOptions = EngineOptions(),
+) -> Terms:
+    """The :class:`Terms` of open-loop episodes ``actions [B, T, nu]`` from ``(qpos0, qvel0)``.
 
-    The return is the sum over T steps of the reward from ``(qpos0, qvel0)``.  A diverged
-    simulation comes back as NaN, never as a finite number.
+    A diverged simulation comes back as a NaN displacement, never as a finite number.
     """
     nq, nv, nu = morph.sizes
     check_shape("actions", actions, (None, None, nu))
@@ -171,9 +322,21 @@ def episode_outcome(
         from cpgjax.physics import warp as impl
     else:
         from cpgjax.physics import mjx as impl
-    disp, ctrl = impl.displacement_and_ctrl(actions, qpos0, qvel0, morph)
-    ret = morph.forward_reward_weight * disp / morph.dt - morph.ctrl_cost_weight * ctrl
-    return ret, disp
+    return impl.terms(actions, qpos0, qvel0, morph, options)
+
+
+def episode_outcome(
+    actions: jax.Array,
+    qpos0: jax.Array,
+    qvel0: jax.Array,
+    *,
+    morph: Morphology,
+    backend: str = "auto",
+    options: EngineOptions = EngineOptions(),
+) -> tuple[jax.Array, Terms]:
+    """``(return [B], Terms)`` of open-loop episodes ``[B, T, nu]`` (see :func:`episode_terms`)."""
+    terms = episode_terms(actions, qpos0, qvel0, morph=morph, backend=backend, options=options)
+    return episode_reward(terms, morph), terms
 
 
 def episode_return(
@@ -183,9 +346,10 @@ def episode_return(
     *,
     morph: Morphology,
     backend: str = "auto",
+    options: EngineOptions = EngineOptions(),
 ) -> jax.Array:
     """Sum over T steps of the reward from ``(qpos0, qvel0)``: ``[B, T, nu] -> [B]``.
 
     A diverged simulation comes back as NaN, never as a finite number.
     """
-    return episode_outcome(actions, qpos0, qvel0, morph=morph, backend=backend)[0]
+    return episode_outcome(actions, qpos0, qvel0, morph=morph, backend=backend, options=options)[0]

@@ -17,7 +17,6 @@ A simulation that produces a non-finite position or velocity returns NaN.
 from __future__ import annotations
 
 import contextlib
-import dataclasses
 import functools
 import importlib.metadata
 import io
@@ -26,7 +25,7 @@ import logging
 import jax
 import jax.numpy as jnp
 
-from cpgjax.physics import Morphology
+from cpgjax.physics import EngineOptions, MJXOptions, Morphology, Terms, normalized_quaternions
 
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints when the optional warp is absent
     from mujoco import mjx
@@ -36,25 +35,6 @@ log = logging.getLogger(__name__)
 
 LINESEARCH_TESTED = ("3.17.0",)
 """mujoco-mjx versions whose line search the ``while_loop`` swap was checked against."""
-
-
-@dataclasses.dataclass(frozen=True)
-class MJXOptions:
-    """Speed settings.  ``unroll`` and ``while_linesearch`` keep the dynamics identical."""
-
-    unroll: int = 1  # unroll of the scan over environment steps
-    iterations: int | None = None  # solver iterations (None: the model's own)
-    ls_iterations: int | None = None  # line-search iterations (None: the model's own)
-    while_linesearch: bool = True  # line search as a while_loop (same results, fewer steps)
-
-
-OPTIONS = MJXOptions()
-
-
-def set_options(options: MJXOptions) -> None:
-    """Set the process-wide MJX speed options (benchmarks use this)."""
-    global OPTIONS
-    OPTIONS = options
 
 
 @functools.cache
@@ -122,36 +102,74 @@ def while_linesearch(enabled: bool = True):
         _mjx_solver._while_loop_scan = original
 
 
-def model(morph: Morphology):
-    """The MJX model of a morphology under the current options and precision."""
-    o = OPTIONS
+def model(morph: Morphology, options: MJXOptions = MJXOptions()):
+    """The MJX model of a morphology under ``options`` and the current precision."""
+    o = options
     return _put_model(morph, bool(jax.config.jax_enable_x64), o.iterations, o.ls_iterations)
 
 
-def final_x(actions: jax.Array, qpos0: jax.Array, qvel0: jax.Array, morph: Morphology) -> jax.Array:
-    """Final x position ``[B]`` of each open-loop episode."""
-    mx = model(morph)
-    fs, xi, unroll = morph.frame_skip, morph.x_index, OPTIONS.unroll
+def _episode(mx, morph: Morphology, options: MJXOptions, a, qpos, qvel):
+    """One episode's ``(x, steps, healthy, contact, ok)``, accumulated step by step."""
+    fs, xi = morph.frame_skip, morph.x_index
     dtype = jnp.result_type(float)
+    d = mjx.make_data(mx).replace(qpos=qpos.astype(dtype), qvel=qvel.astype(dtype))
+    zero = jnp.zeros((), dtype)
+    # carry: data, alive, steps, healthy steps, contact sum, x at the last counted step
+    init = (d, jnp.bool_(True), zero, zero, zero, d.qpos[xi])
 
-    def one(a, qpos, qvel):
-        d = mjx.make_data(mx).replace(qpos=qpos.astype(dtype), qvel=qvel.astype(dtype))
+    def env_step(carry, a_t):
+        d, alive, steps, healthy, contact, x = carry
+        d = d.replace(ctrl=a_t.astype(dtype))
+        d = jax.lax.fori_loop(0, fs, lambda _, d: mjx.step(mx, d), d)
+        if not morph.per_step:
+            return (d, alive, steps + 1, healthy, contact, d.qpos[xi]), None
+        ok = morph.healthy(d.qpos, d.qvel)
+        c = zero
+        if morph.contact_cost_weight:
+            c = morph.contact_term(mjx.rne_postconstraint(mx, d).cfrc_ext)
+        x_now = d.qpos[xi] if morph.x_body is None else d.xpos[morph.x_body, xi]
+        live = alive.astype(dtype)
+        new = (
+            d,
+            alive & (ok | (not morph.terminate_when_unhealthy)),
+            steps + live,
+            healthy + live * ok.astype(dtype),
+            contact + live * c,
+            jnp.where(alive, x_now, x),
+        )
+        return new, None
 
-        def env_step(d, a_t):
-            d = d.replace(ctrl=a_t.astype(dtype))
-            d = jax.lax.fori_loop(0, fs, lambda _, d: mjx.step(mx, d), d)
-            return d, None
-
-        with while_linesearch(OPTIONS.while_linesearch):
-            d, _ = jax.lax.scan(env_step, d, a, unroll=unroll)
-        finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
-        return jnp.where(finite, d.qpos[xi], jnp.nan)
-
-    return jax.vmap(one)(actions, qpos0, qvel0)
+    with while_linesearch(options.while_linesearch):
+        (d, _, steps, healthy, contact, x), _ = jax.lax.scan(
+            env_step, init, a, unroll=options.unroll
+        )
+    finite = jnp.all(jnp.isfinite(d.qpos)) & jnp.all(jnp.isfinite(d.qvel))
+    if morph.terminate_when_unhealthy:  # what happens after the end does not count
+        finite = jnp.isfinite(x)
+    return jnp.where(finite, x, jnp.nan), steps, healthy, contact
 
 
-def displacement_and_ctrl(actions, qpos0, qvel0, morph: Morphology):
-    """``(forward displacement [B], sum of squared actions [B])``."""
-    x = final_x(actions, qpos0, qvel0, morph)
-    ctrl = jnp.sum(actions.astype(x.dtype) ** 2, axis=(-2, -1))
-    return x - qpos0[..., morph.x_index].astype(x.dtype), ctrl
+def final_x(
+    actions: jax.Array,
+    qpos0: jax.Array,
+    qvel0: jax.Array,
+    morph: Morphology,
+    options: MJXOptions = MJXOptions(),
+) -> jax.Array:
+    """x at the last counted step ``[B]`` of each open-loop episode (NaN: diverged)."""
+    mx = model(morph, options)
+    return jax.vmap(lambda a, p, v: _episode(mx, morph, options, a, p, v)[0])(actions, qpos0, qvel0)
+
+
+def terms(actions, qpos0, qvel0, morph: Morphology, options: EngineOptions = EngineOptions()):
+    """The :class:`~cpgjax.physics.Terms` of a batch of episodes."""
+    mx = model(morph, options.mjx)
+    x, steps, healthy, contact = jax.vmap(
+        lambda a, p, v: _episode(mx, morph, options.mjx, a, p, v)
+    )(actions, normalized_quaternions(qpos0, morph), qvel0)
+    disp = x - qpos0[..., morph.x_index].astype(x.dtype)
+    sq = actions.astype(x.dtype) ** 2
+    if morph.per_step:
+        sq = jnp.where((jnp.arange(actions.shape[-2]) < steps[:, None])[..., None], sq, 0.0)
+    ctrl = jnp.sum(sq, axis=(-2, -1))
+    return Terms(disp, ctrl, steps, healthy, contact)

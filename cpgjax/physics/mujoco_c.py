@@ -20,10 +20,12 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from cpgjax.physics import Morphology
+from cpgjax.physics import Morphology, Terms
 
 CHUNK = 512
-"""Rollouts per call of the C engine (bounds the per-step state buffer it fills)."""
+"""Rollouts per call of the C engine at most (bounds the per-step state buffer it fills)."""
+STATE_BUDGET = 2**26
+"""Float64 entries of that buffer at most (512 MiB)."""
 
 
 def num_threads() -> int:
@@ -66,29 +68,86 @@ class Simulator:
         s[:, 1 + nq : 1 + nq + nv] = qvel0
         return s
 
-    def final_x(self, actions: np.ndarray, qpos0: np.ndarray, qvel0: np.ndarray) -> np.ndarray:
-        """Final ``qpos[x_index]`` of each episode ``[N]`` (NaN where the sim diverged)."""
+    def terms(self, actions: np.ndarray, qpos0: np.ndarray, qvel0: np.ndarray) -> np.ndarray:
+        """``[5, N]`` float64: the :class:`~cpgjax.physics.Terms` of each episode.
+
+        An episode whose simulation MuJoCo had to reset (its accelerations blew up) before
+        its last counted step gets a NaN displacement.
+        """
         n, t, _ = actions.shape
-        fs = self.morph.frame_skip
-        out = np.empty(n)
+        fs, m = self.morph.frame_skip, self.model
+        out = np.empty((5, n))
         ok = np.all(np.isfinite(actions), axis=(1, 2))
-        t_end = t * fs * self.model.opt.timestep
+        rows = max(1, min(CHUNK, STATE_BUDGET // (t * fs * self.nstate)))
         with self._lock:
-            for lo in range(0, n, CHUNK):
-                hi = min(n, lo + CHUNK)
+            for lo in range(0, n, rows):
+                hi = min(n, lo + rows)
                 ctrl = np.repeat(np.nan_to_num(actions[lo:hi]), fs, axis=1)
+                init = self.initial_states(qpos0[lo:hi], qvel0[lo:hi])
                 state = self._state_buffer(hi - lo, t * fs)
-                self.pool.rollout(
-                    self.model,
-                    self.datas,
-                    self.initial_states(qpos0[lo:hi], qvel0[lo:hi]),
-                    ctrl,
-                    state=state,
-                )
-                last = state[:, -1]
-                good = np.isclose(last[:, 0], t_end) & np.all(np.isfinite(last), axis=1)
-                out[lo:hi] = np.where(good, last[:, 1 + self.morph.x_index], np.nan)
-        return np.where(ok, out, np.nan)
+                self.pool.rollout(m, self.datas, init, ctrl, state=state)
+                out[:, lo:hi] = self._chunk_terms(actions[lo:hi], init, state)
+        out[0, ~ok] = np.nan
+        return out
+
+    def _chunk_terms(self, actions, init, state) -> np.ndarray:
+        morph, m = self.morph, self.model
+        n, t, _ = actions.shape
+        fs, nq, nv, xi = morph.frame_skip, m.nq, m.nv, morph.x_index
+        ends = state[:, fs - 1 :: fs]  # [n, T, nstate]: after each env step
+        if morph.per_step:
+            healthy = morph.healthy(ends[..., 1 : 1 + nq], ends[..., 1 + nq : 1 + nq + nv], np)
+        else:
+            healthy = np.zeros((n, t), bool)
+        if morph.terminate_when_unhealthy:
+            sick = ~healthy
+            steps = np.where(sick.any(axis=1), np.argmax(sick, axis=1) + 1, t)
+        else:
+            steps = np.full(n, t)
+        counted = np.arange(t)[None, :] < steps[:, None]
+        rows = np.arange(n)
+        last = ends[rows, steps - 1]
+        good = np.isclose(last[:, 0], steps * fs * m.opt.timestep) & np.all(
+            np.isfinite(last), axis=1
+        )
+        x, contact = last[:, 1 + xi], np.zeros(n)
+        if morph.x_body is not None or morph.contact_cost_weight:
+            x_body, contact = self._replayed(actions, init, state, steps)
+            if morph.x_body is not None:
+                x = x_body
+        terms = np.empty((5, n))
+        terms[0] = np.where(good, x - init[:, 1 + xi], np.nan)
+        terms[1] = np.sum(np.where(counted[..., None], actions**2, 0.0), axis=(1, 2))
+        terms[2] = steps
+        terms[3] = np.sum(healthy & counted, axis=1)
+        terms[4] = contact
+        return terms
+
+    def _replayed(self, actions, init, state, steps) -> tuple[np.ndarray, np.ndarray]:
+        """``(x of x_body at the last counted step, summed contact term)``, as Gymnasium reads them.
+
+        Gymnasium reads ``xpos`` and (after ``mj_rnePostConstraint``) ``cfrc_ext`` once
+        ``mj_step`` returns: quantities of the last substep's last forward pass, which the
+        state buffer does not hold.  That substep is run again here from the stored state
+        it started from (without its solver warm start, which moves the forces by less than
+        the solver's tolerance).
+        """
+        m, d, morph, fs = self.model, self.datas[0], self.morph, self.morph.frame_skip
+        n = actions.shape[0]
+        x, contact = np.zeros(n), np.zeros(n)
+        every = bool(morph.contact_cost_weight)  # else only the last counted step is needed
+        for i, k in enumerate(steps):
+            for j in range(int(k)) if every else [int(k) - 1]:
+                at = fs * (j + 1) - 1  # substeps done before the last one of step j
+                mujoco.mj_setState(m, d, init[i] if at == 0 else state[i, at - 1], self.spec)
+                d.ctrl[:] = actions[i, j]
+                mujoco.mj_step(m, d)
+                if every:
+                    mujoco.mj_rnePostConstraint(m, d)
+                    contact[i] += morph.contact_term(d.cfrc_ext, np)
+            if morph.x_body is not None:
+                x[i] = d.xpos[morph.x_body, morph.x_index]
+        return x, contact
 
     def _state_buffer(self, n: int, nstep: int) -> np.ndarray:
         shape = (n, nstep, self.nstate)
@@ -113,25 +172,26 @@ def _host_terms(morph: Morphology, dtype, actions, qpos0, qvel0):
     actions = np.asarray(actions, np.float64)
     lead, (t, nu) = actions.shape[:-2], actions.shape[-2:]
     nq, nv = qpos0.shape[-1], qvel0.shape[-1]
-    qpos0 = np.asarray(qpos0, np.float64).reshape(-1, nq)
-    x = simulator(morph).final_x(
-        actions.reshape(-1, t, nu), qpos0, np.asarray(qvel0, np.float64).reshape(-1, nv)
+    out = simulator(morph).terms(
+        actions.reshape(-1, t, nu),
+        np.asarray(qpos0, np.float64).reshape(-1, nq),
+        np.asarray(qvel0, np.float64).reshape(-1, nv),
     )
-    disp = (x - qpos0[:, morph.x_index]).reshape(lead)
-    ctrl = np.sum(actions**2, axis=(-2, -1))
-    return disp.astype(dtype), ctrl.astype(dtype)
+    return tuple(x.reshape(lead).astype(dtype) for x in out)
 
 
-def displacement_and_ctrl(actions, qpos0, qvel0, morph: Morphology):
-    """``(forward displacement [B], sum of squared actions [B])``, from traced code.
+def terms(actions, qpos0, qvel0, morph: Morphology, options=None) -> Terms:
+    """The :class:`~cpgjax.physics.Terms` of a batch of episodes, from traced code.
 
-    Both are computed on the host in float64, so the result depends only on the inputs,
-    not on how XLA fused or sharded the program around the call.
+    They are computed on the host in float64, so the result depends only on the inputs,
+    not on how XLA fused or sharded the program around the call.  (No options.)
     """
     dtype = jnp.result_type(float)
-    out = (jax.ShapeDtypeStruct(actions.shape[:-2], dtype),) * 2
+    out = (jax.ShapeDtypeStruct(actions.shape[:-2], dtype),) * 5
 
     def callback(a, qp, qv):
         return _host_terms(morph, dtype, a, qp, qv)
 
-    return jax.pure_callback(callback, out, actions, qpos0, qvel0, vmap_method="broadcast_all")
+    return Terms(
+        *jax.pure_callback(callback, out, actions, qpos0, qvel0, vmap_method="broadcast_all")
+    )

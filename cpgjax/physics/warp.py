@@ -25,7 +25,6 @@ as the C engine's callback does.
 """
 
 import contextlib
-import dataclasses
 import functools
 import io
 import logging
@@ -37,7 +36,15 @@ import mujoco
 import numpy as np
 import warp as wp
 
-from cpgjax.physics import Morphology
+from cpgjax.physics import (
+    Bound,
+    EngineOptions,
+    Morphology,
+    Terms,
+    WarpOptions,
+    full_terms,
+    normalized_quaternions,
+)
 
 wp.config.quiet = True  # no start-up banner or per-module load timings on the terminal
 wp.config.log_level = wp.LOG_WARNING
@@ -47,19 +54,6 @@ with contextlib.redirect_stdout(io.StringIO()):
     from mujoco.mjx.third_party.mujoco_warp._src.types import OverflowType
 
 log = logging.getLogger(__name__)
-
-GRAPHS = ("step", "episode", "none")
-
-
-@dataclasses.dataclass(frozen=True)
-class WarpOptions:
-    """How the episodes are launched on a CUDA device (no effect on a CPU or on results)."""
-
-    graph: str = "step"  # "step": one CUDA graph per env step; "episode": one per episode
-
-    def __post_init__(self):
-        if self.graph not in GRAPHS:
-            raise ValueError(f"warp graph={self.graph!r} is unknown; allowed: {', '.join(GRAPHS)}")
 
 
 # Contacts a primitive pair can produce at most (MuJoCo's collision functions), keyed by
@@ -217,6 +211,97 @@ def finish(
         x[w] = wp.nan
 
 
+@wp.kernel
+def reset_terms(
+    qpos0: wp.array2d(dtype=wp.float32),
+    x_index: int,
+    alive: wp.array(dtype=wp.int32),
+    sums: wp.array2d(dtype=wp.float32),
+    xk: wp.array(dtype=wp.float32),
+):
+    w = wp.tid()
+    alive[w] = 1
+    for i in range(3):
+        sums[w, i] = 0.0
+    xk[w] = qpos0[w, x_index]
+
+
+@wp.kernel
+def accumulate(
+    qpos: wp.array2d(dtype=wp.float32),
+    qvel: wp.array2d(dtype=wp.float32),
+    cfrc_ext: wp.array2d(dtype=wp.spatial_vector),
+    xpos: wp.array2d(dtype=wp.vec3),
+    bound_index: wp.array(dtype=wp.int32),
+    bound_low: wp.array(dtype=wp.float32),
+    bound_high: wp.array(dtype=wp.float32),
+    bound_inclusive: wp.array(dtype=wp.int32),
+    n_bounds: int,
+    flags: wp.vec4i,  # check finite, terminate, contact, x from a body's xpos
+    x_index: int,
+    x_body: int,
+    force_low: float,
+    force_high: float,
+    alive: wp.array(dtype=wp.int32),
+    sums: wp.array2d(dtype=wp.float32),  # steps, healthy steps, contact term
+    xk: wp.array(dtype=wp.float32),
+):
+    w = wp.tid()
+    if alive[w] == 0:
+        return
+    ok = int(1)  # noqa: UP018  (warp: a dynamic variable)
+    for i in range(n_bounds):
+        q = qpos[w, bound_index[i]]
+        inside = int(0)  # noqa: UP018
+        if bound_inclusive[i] != 0:
+            if q >= bound_low[i] and q <= bound_high[i]:
+                inside = 1
+        else:
+            if q > bound_low[i] and q < bound_high[i]:
+                inside = 1
+        ok = ok * inside
+    if flags[0] != 0:
+        for i in range(qpos.shape[1]):
+            if not wp.isfinite(qpos[w, i]):
+                ok = 0
+        for i in range(qvel.shape[1]):
+            if not wp.isfinite(qvel[w, i]):
+                ok = 0
+    c = float(0.0)  # noqa: UP018  (warp: a dynamic variable)
+    if flags[2] != 0:
+        for b in range(cfrc_ext.shape[1]):
+            v = cfrc_ext[w, b]
+            for j in range(6):
+                f = wp.clamp(v[j], force_low, force_high)
+                c += f * f
+    sums[w, 0] = sums[w, 0] + 1.0
+    sums[w, 1] = sums[w, 1] + float(ok)
+    sums[w, 2] = sums[w, 2] + c
+    if flags[3] != 0:
+        xk[w] = xpos[w, x_body][x_index]
+    else:
+        xk[w] = qpos[w, x_index]
+    if flags[1] != 0 and ok == 0:
+        alive[w] = 0
+
+
+@wp.kernel
+def finish_terms(
+    xk: wp.array(dtype=wp.float32),
+    overflow: wp.array(dtype=wp.int32),
+    bad_mask: int,
+    x: wp.array(dtype=wp.float32),
+    flags: wp.array(dtype=wp.int32),
+):
+    w = wp.tid()
+    bad = overflow[w] & bad_mask
+    flags[w] = bad
+    if wp.isfinite(xk[w]) and bad == 0:
+        x[w] = xk[w]
+    else:
+        x[w] = wp.nan
+
+
 class Episodes:
     """MJWarp model, data and buffers for ``nworld`` episodes of ``steps`` env steps."""
 
@@ -235,6 +320,15 @@ class Episodes:
             self.flags = wp.zeros(nworld, dtype=wp.int32)
             self.counter = wp.zeros(1, dtype=wp.int32)
             self.cond = wp.zeros(1, dtype=wp.int32)
+            if morph.per_step:  # the per-step terms, accumulated in the loop
+                bounds = morph.healthy_bounds or (Bound(0, 0.0, 0.0),)  # warp: no empty arrays
+                self.bound_index = wp.array([b.index for b in bounds], dtype=wp.int32)
+                self.bound_low = wp.array([b.low for b in bounds], dtype=wp.float32)
+                self.bound_high = wp.array([b.high for b in bounds], dtype=wp.float32)
+                self.bound_inclusive = wp.array([int(b.inclusive) for b in bounds], dtype=wp.int32)
+                self.alive = wp.zeros(nworld, dtype=wp.int32)
+                self.sums = wp.zeros((nworld, 3), dtype=wp.float32)
+                self.xk = wp.zeros(nworld, dtype=wp.float32)
         self.bad_mask = _bad_overflow_mask()
         self.graph = None  # the captured graph, on a CUDA device
 
@@ -246,6 +340,13 @@ class Episodes:
             inputs=[self.qpos0, self.qvel0, d.qpos, d.qvel, d.qacc_warmstart, d.act, d.ctrl],
             outputs=[d.time, d.overflow, self.counter, self.cond],
         )
+        if self.morph.per_step:
+            wp.launch(
+                reset_terms,
+                dim=self.nworld,
+                inputs=[self.qpos0, self.morph.x_index],
+                outputs=[self.alive, self.sums, self.xk],
+            )
 
     def _env_step(self):
         d = self.data
@@ -255,12 +356,55 @@ class Episodes:
             inputs=[self.actions, self.counter],
             outputs=[d.ctrl],
         )
-        for _ in range(self.morph.frame_skip):
-            mjw.step(self.model, d)
+        morph = self.morph
+        if not morph.per_step:
+            for _ in range(morph.frame_skip):
+                mjw.step(self.model, d)
+        else:
+            for _ in range(morph.frame_skip):
+                mjw.step(self.model, d)
+            if morph.contact_cost_weight:
+                mjw.rne_postconstraint(self.model, d)
+            flags = wp.vec4i(
+                int(morph.healthy_finite),
+                int(morph.terminate_when_unhealthy),
+                int(bool(morph.contact_cost_weight)),
+                int(morph.x_body is not None),
+            )
+            lo, hi = morph.contact_force_range
+            wp.launch(
+                accumulate,
+                dim=self.nworld,
+                inputs=[
+                    d.qpos,
+                    d.qvel,
+                    d.cfrc_ext,
+                    d.xpos,
+                    self.bound_index,
+                    self.bound_low,
+                    self.bound_high,
+                    self.bound_inclusive,
+                    len(morph.healthy_bounds),
+                    flags,
+                    morph.x_index,
+                    morph.x_body or 0,
+                    float(lo),
+                    float(hi),
+                ],
+                outputs=[self.alive, self.sums, self.xk],
+            )
         wp.launch(advance, dim=1, inputs=[self.counter, self.cond, self.steps])
 
     def _finish(self):
         d = self.data
+        if self.morph.per_step:  # x at the last counted step; the state after it is not read
+            wp.launch(
+                finish_terms,
+                dim=self.nworld,
+                inputs=[self.xk, d.overflow, self.bad_mask],
+                outputs=[self.x, self.flags],
+            )
+            return
         wp.launch(
             finish,
             dim=self.nworld,
@@ -288,8 +432,12 @@ class Episodes:
                 self._env_step()
         self.graph = cap.graph
 
-    def run(self, actions, qpos0, qvel0, x, flags):
-        """Simulate the episodes of warp arrays ``actions [N,T,nu]``, ``qpos0``, ``qvel0``."""
+    def run(self, actions, qpos0, qvel0, x, sums, flags):
+        """Simulate the episodes of warp arrays ``actions [N,T,nu]``, ``qpos0``, ``qvel0``.
+
+        Writes x (at the last counted step), ``sums [N, 3]`` (steps, healthy steps, contact
+        term; zeros for a morphology without per-step terms) and the overflow flags.
+        """
         wp.copy(self.actions, actions)
         wp.copy(self.qpos0, qpos0)
         wp.copy(self.qvel0, qvel0)
@@ -308,6 +456,10 @@ class Episodes:
                 self._finish()
         wp.copy(x, self.x)
         wp.copy(flags, self.flags)
+        if self.morph.per_step:
+            wp.copy(sums, self.sums)
+        else:
+            sums.zero_()
 
 
 _EPISODES: dict[tuple, Episodes] = {}
@@ -335,14 +487,15 @@ def _callable(morph: Morphology, graph: str):
         qpos0: wp.array2d(dtype=wp.float32),
         qvel0: wp.array2d(dtype=wp.float32),
         x: wp.array(dtype=wp.float32),
+        sums: wp.array2d(dtype=wp.float32),
         flags: wp.array(dtype=wp.int32),
     ):
         n, t = actions.shape[0], actions.shape[1]
-        episodes(morph, n, t, wp.get_device(), graph).run(actions, qpos0, qvel0, x, flags)
+        episodes(morph, n, t, wp.get_device(), graph).run(actions, qpos0, qvel0, x, sums, flags)
 
     return wp.jax_callable(
         simulate,
-        num_outputs=2,
+        num_outputs=3,
         graph_mode=wp.JaxCallableGraphMode.NONE,
         vmap_method="broadcast_all",
     )
@@ -363,23 +516,34 @@ def _warn_overflow(flags) -> None:
         )
 
 
-def final_x(actions, qpos0, qvel0, morph: Morphology, options: WarpOptions = WarpOptions()):
-    """Final x position ``[B]`` of each open-loop episode (NaN: diverged or overflowed)."""
+def _call(actions, qpos0, qvel0, morph: Morphology, options: WarpOptions):
     call = _callable(morph, options.graph)
     f32 = jnp.float32
-    x, flags = call(
+    n = actions.shape[:1]
+    x, sums, flags = call(
         actions.astype(f32),
         qpos0.astype(f32),
         qvel0.astype(f32),
-        output_dims={"x": actions.shape[:1], "flags": actions.shape[:1]},
+        output_dims={"x": n, "sums": (*n, 3), "flags": n},
     )
     jax.debug.callback(_warn_overflow, flags)
-    return x
+    return x, sums
 
 
-def displacement_and_ctrl(actions, qpos0, qvel0, morph: Morphology):
-    """``(forward displacement [B], sum of squared actions [B])``."""
+def final_x(actions, qpos0, qvel0, morph: Morphology, options: WarpOptions = WarpOptions()):
+    """x at the last counted step ``[B]`` of each episode (NaN: diverged or overflowed)."""
+    return _call(actions, qpos0, qvel0, morph, options)[0]
+
+
+def terms(actions, qpos0, qvel0, morph: Morphology, options: EngineOptions = EngineOptions()):
+    """The :class:`~cpgjax.physics.Terms` of a batch of episodes."""
     dtype = jnp.result_type(float)
-    x = final_x(actions, qpos0, qvel0, morph).astype(dtype)
-    ctrl = jnp.sum(actions.astype(dtype) ** 2, axis=(-2, -1))
-    return x - qpos0[..., morph.x_index].astype(dtype), ctrl
+    x, sums = _call(actions, normalized_quaternions(qpos0, morph), qvel0, morph, options.warp)
+    disp = x.astype(dtype) - qpos0[..., morph.x_index].astype(dtype)
+    if not morph.per_step:
+        return full_terms(disp, actions, morph)
+    steps, healthy, contact = (sums[:, i].astype(dtype) for i in range(3))
+    sq = actions.astype(dtype) ** 2
+    counted = jnp.arange(actions.shape[-2]) < steps[:, None]
+    ctrl = jnp.sum(jnp.where(counted[..., None], sq, 0.0), axis=(-2, -1))
+    return Terms(disp, ctrl, steps, healthy, contact)
