@@ -247,25 +247,6 @@ def reset_state(key: jax.Array, morph: Morphology) -> tuple[jax.Array, jax.Array
     return qpos.astype(jnp.result_type(float)), qvel.astype(jnp.result_type(float))
 
 
-def normalized_quaternions(qpos: jax.Array, morph: Morphology) -> jax.Array:
-    """``qpos [..., nq]`` with every free or ball joint's quaternion scaled to unit length.
-
-    Gymnasium's reset adds noise to the quaternion too; MuJoCo's C engine normalises it
-    where it reads it (and after each step), the GPU engines read it as it is, so they
-    are given the normalised one (the same rotation: the C engine's trajectory).
-    """
-    m = morph.model()
-    starts = [
-        int(m.jnt_qposadr[j]) + (3 if m.jnt_type[j] == mujoco.mjtJoint.mjJNT_FREE else 0)
-        for j in range(m.njnt)
-        if m.jnt_type[j] in (mujoco.mjtJoint.mjJNT_FREE, mujoco.mjtJoint.mjJNT_BALL)
-    ]
-    for i in starts:
-        q = qpos[..., i : i + 4]
-        qpos = qpos.at[..., i : i + 4].set(q / jnp.linalg.norm(q, axis=-1, keepdims=True))
-    return qpos
-
-
 class Terms(NamedTuple):
     """What a backend returns per episode ``[B]``; the return is made of these."""
 
@@ -276,12 +257,18 @@ class Terms(NamedTuple):
     contact: jax.Array  # sum over the counted steps of Morphology.contact_term
 
 
-def full_terms(disp, actions, morph: Morphology) -> Terms:
-    """:class:`Terms` of episodes that count every step (no per-step terms)."""
+def counted_terms(disp, actions, morph: Morphology, steps=None, healthy=None, contact=None):
+    """:class:`Terms` from a backend's per-episode ``disp`` (and, for a morphology with
+    per-step terms, its counted ``steps``, ``healthy`` steps and ``contact`` sum): the
+    squared actions are summed over the counted steps."""
     dtype = disp.dtype
-    t = actions.shape[-2]
-    ctrl = jnp.sum(actions.astype(dtype) ** 2, axis=(-2, -1))
-    return Terms(disp, ctrl, jnp.full_like(disp, t), jnp.zeros_like(disp), jnp.zeros_like(disp))
+    sq = actions.astype(dtype) ** 2
+    if not morph.per_step:
+        zero, every = jnp.zeros_like(disp), jnp.full_like(disp, sq.shape[-2])
+        return Terms(disp, jnp.sum(sq, axis=(-2, -1)), every, zero, zero)
+    counted = jnp.arange(sq.shape[-2]) < steps[:, None]
+    ctrl = jnp.sum(jnp.where(counted[..., None], sq, 0.0), axis=(-2, -1))
+    return Terms(disp, ctrl, steps, healthy, contact)
 
 
 def episode_reward(terms: Terms, morph: Morphology) -> jax.Array:

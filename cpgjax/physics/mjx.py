@@ -25,7 +25,7 @@ import logging
 import jax
 import jax.numpy as jnp
 
-from cpgjax.physics import EngineOptions, MJXOptions, Morphology, Terms, normalized_quaternions
+from cpgjax.physics import EngineOptions, MJXOptions, Morphology, counted_terms
 
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints when the optional warp is absent
     from mujoco import mjx
@@ -166,10 +166,6 @@ def terms(actions, qpos0, qvel0, morph: Morphology, options: EngineOptions = Eng
     mx = model(morph, options.mjx)
     x, steps, healthy, contact = jax.vmap(
         lambda a, p, v: _episode(mx, morph, options.mjx, a, p, v)
-    )(actions, normalized_quaternions(qpos0, morph), qvel0)
+    )(actions, qpos0, qvel0)
     disp = x - qpos0[..., morph.x_index].astype(x.dtype)
-    sq = actions.astype(x.dtype) ** 2
-    if morph.per_step:
-        sq = jnp.where((jnp.arange(actions.shape[-2]) < steps[:, None])[..., None], sq, 0.0)
-    ctrl = jnp.sum(sq, axis=(-2, -1))
-    return Terms(disp, ctrl, steps, healthy, contact)
+    return counted_terms(disp, actions, morph, steps, healthy, contact)

@@ -36,15 +36,7 @@ import mujoco
 import numpy as np
 import warp as wp
 
-from cpgjax.physics import (
-    Bound,
-    EngineOptions,
-    Morphology,
-    Terms,
-    WarpOptions,
-    full_terms,
-    normalized_quaternions,
-)
+from cpgjax.physics import Bound, EngineOptions, Morphology, WarpOptions, counted_terms
 
 wp.config.quiet = True  # no start-up banner or per-module load timings on the terminal
 wp.config.log_level = wp.LOG_WARNING
@@ -530,20 +522,9 @@ def _call(actions, qpos0, qvel0, morph: Morphology, options: WarpOptions):
     return x, sums
 
 
-def final_x(actions, qpos0, qvel0, morph: Morphology, options: WarpOptions = WarpOptions()):
-    """x at the last counted step ``[B]`` of each episode (NaN: diverged or overflowed)."""
-    return _call(actions, qpos0, qvel0, morph, options)[0]
-
-
 def terms(actions, qpos0, qvel0, morph: Morphology, options: EngineOptions = EngineOptions()):
-    """The :class:`~cpgjax.physics.Terms` of a batch of episodes."""
+    """The :class:`~cpgjax.physics.Terms` of a batch of episodes (NaN: diverged or overflowed)."""
     dtype = jnp.result_type(float)
-    x, sums = _call(actions, normalized_quaternions(qpos0, morph), qvel0, morph, options.warp)
+    x, sums = _call(actions, qpos0, qvel0, morph, options.warp)
     disp = x.astype(dtype) - qpos0[..., morph.x_index].astype(dtype)
-    if not morph.per_step:
-        return full_terms(disp, actions, morph)
-    steps, healthy, contact = (sums[:, i].astype(dtype) for i in range(3))
-    sq = actions.astype(dtype) ** 2
-    counted = jnp.arange(actions.shape[-2]) < steps[:, None]
-    ctrl = jnp.sum(jnp.where(counted[..., None], sq, 0.0), axis=(-2, -1))
-    return Terms(disp, ctrl, steps, healthy, contact)
+    return counted_terms(disp, actions, morph, *(sums[:, i].astype(dtype) for i in range(3)))
