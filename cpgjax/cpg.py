@@ -13,6 +13,21 @@ either on the ``signal`` only, never fed back (the paper's text: noise on the CP
 signal), or in the oscillator ``state``, added to the activations that the next update
 reads, so the phase drifts (the authors' code).
 
+Two more readings of the authors' code (SPEC section 8), each a switch:
+
+- ``noise_start`` (``NOISE_STARTS``): ``window`` (cpgjax's default) draws noise from
+  ``max_delay`` steps before the episode, the window the delayed kernels read, so under
+  state noise the noisy oscillator has already run ``max_delay`` steps when the episode
+  starts and a fixed start phase scatters; ``episode`` (the authors' ``get_output``, whose
+  noise begins at the episode's first output) keeps every sample before the episode's
+  first one noiseless, so under state noise the first sample is the noiseless start
+  (the a1 maximum under ``fixed_phase``) plus that step's noise only;
+- ``history``: by default the delayed kernels of an episode's first ``delay`` steps read
+  the oscillator's own pre-history; given, they read ``history[max_delay, 2]`` instead,
+  the content of a carried delay line (most recent last): zeros for a new individual,
+  a survivor's last signal values of its previous episode (the authors' ``Delayline``,
+  which an individual keeps across episodes).
+
 Everything here is a pure ``jax.numpy`` function of its arguments and runs under ``jit``
 and ``vmap``.  The parameter sets are indexed by integer so an experiment can draw a set
 per evaluation inside traced code.
@@ -44,6 +59,7 @@ A0 = (0.2, 0.0)
 WARMUP_MIN = 401
 WARMUP_MAX = 800
 NOISE_PLACEMENTS = ("signal", "state")
+NOISE_STARTS = ("window", "episode")
 _CYCLE_SEARCH = 64  # steps searched for the a1 maximum (longer than any period here)
 
 
@@ -150,15 +166,22 @@ def _episode(
     max_delay: int,
     noise: str = "signal",
     fixed_phase: bool | jax.Array = False,
+    noise_start: str = "window",
+    history: jax.Array | None = None,
 ) -> Signal:
     """Cut one episode out of a trajectory ``traj[i] = a(i + 1)`` from ``a(0) = A0``.
 
-    ``w`` is the oscillator's weight matrix (state noise steps the oscillator again).
+    ``w`` is the oscillator's weight matrix (state noise steps the oscillator again);
+    ``noise_start`` and ``history`` are the switches of the module docstring.
     """
     if max_delay >= WARMUP_MIN:
         raise ValueError(f"delay {max_delay} is out of range; allowed: < {WARMUP_MIN}")
     if noise not in NOISE_PLACEMENTS:
         raise ValueError(f"noise placement {noise!r}; allowed: {', '.join(NOISE_PLACEMENTS)}")
+    if noise_start not in NOISE_STARTS:
+        raise ValueError(f"noise start {noise_start!r}; allowed: {', '.join(NOISE_STARTS)}")
+    if history is not None and history.shape != (max_delay, 2):
+        raise ValueError(f"history of shape {history.shape}; allowed: ({max_delay}, 2)")
     k_warm, k_noise = jax.random.split(key)
     n_random = jax.random.randint(k_warm, (), WARMUP_MIN, WARMUP_MAX + 1)
     cycle = jax.lax.dynamic_slice_in_dim(traj[:, 0], WARMUP_MIN, _CYCLE_SEARCH)
@@ -168,17 +191,27 @@ def _episode(
     start = n_warm - max_delay
     sigma = jnp.asarray(noise_sigma, traj.dtype)
     noise_draws = jax.random.normal(k_noise, (length + max_delay, 2), traj.dtype)
-    if noise == "signal":
+
+    def body(a, n):
+        a = step(a, w) + sigma * n  # the next update reads the noisy activation
+        return a, a
+
+    if noise_start == "episode":  # noiseless before the episode's first sample
+        pre = jax.lax.dynamic_slice_in_dim(traj, start, max_delay)
+        if noise == "signal":
+            ep = jax.lax.dynamic_slice_in_dim(traj, n_warm, length)
+            ep = ep + sigma * noise_draws[max_delay:]
+        else:
+            _, ep = jax.lax.scan(body, traj[n_warm - 1], noise_draws[max_delay:])
+        window = jnp.concatenate([pre, ep])
+    elif noise == "signal":
         window = jax.lax.dynamic_slice_in_dim(traj, start, length + max_delay)
         window = window + sigma * noise_draws  # never fed back
     else:
-
-        def body(a, n):
-            a = step(a, w) + sigma * n  # the next update reads the noisy activation
-            return a, a
-
         _, window = jax.lax.scan(body, traj[start - 1], noise_draws)
     current = window[max_delay:]
+    if history is not None:  # a carried delay line replaces the oscillator's pre-history
+        window = jnp.concatenate([jnp.asarray(history, window.dtype), current])
     delayed = jax.lax.dynamic_slice_in_dim(window, max_delay - delay, length)
     return Signal(current, delayed)
 
@@ -193,17 +226,21 @@ def signal(
     max_delay: int | None = None,
     noise: str = "signal",
     fixed_phase: bool | jax.Array = False,
+    noise_start: str = "window",
+    history: jax.Array | None = None,
 ) -> Signal:
     """The signal of one episode: warm-up (random, or ``fixed_phase``), then ``length`` steps.
 
     ``delay`` may be traced; ``max_delay`` (static, default ``delay``) bounds it.  ``noise``
-    places the noise on the ``signal`` or in the oscillator ``state``.
+    places the noise on the ``signal`` or in the oscillator ``state``; ``noise_start`` and
+    ``history`` (``[max_delay, 2]``, a carried delay line) are the module docstring's.
     """
     if max_delay is None:
         max_delay = int(delay)
     traj = trajectory(phi, alpha, WARMUP_MAX + length)
     w = weight_matrix(phi, alpha)
-    return _episode(key, traj, w, delay, length, noise_sigma, max_delay, noise, fixed_phase)
+    args = (noise_sigma, max_delay, noise, fixed_phase, noise_start, history)
+    return _episode(key, traj, w, delay, length, *args)
 
 
 def set_signal(
@@ -214,6 +251,8 @@ def set_signal(
     noise_sigma: float | jax.Array = 0.0,
     noise: str = "signal",
     fixed_phase: bool | jax.Array = False,
+    noise_start: str = "window",
+    history: jax.Array | None = None,
 ) -> Signal:
     """``signal`` for the parameter set ``table[set_index]``."""
     batch = batch_signal(
@@ -224,6 +263,8 @@ def set_signal(
         noise_sigma,
         noise,
         jnp.asarray(fixed_phase)[None],
+        noise_start,
+        None if history is None else jnp.asarray(history)[None],
     )
     return jax.tree_util.tree_map(lambda x: x[0], batch)
 
@@ -236,20 +277,37 @@ def batch_signal(
     noise_sigma: float | jax.Array = 0.0,
     noise: str = "signal",
     fixed_phase: jax.Array | None = None,
+    noise_start: str = "window",
+    history: jax.Array | None = None,
 ) -> Signal:
     """Signals for a batch of keys ``[B]`` and set indices ``[B]``: ``[B, T, 2]`` each.
 
     The noiseless trajectory of each set is computed once for the whole batch; episodes
     differ in their warm-up length (phase) and noise.  ``fixed_phase[B]`` (default all
-    False) starts those episodes at the a1 maximum.
+    False) starts those episodes at the a1 maximum.  ``history[B, table.max_delay, 2]``
+    (default None: each oscillator's own pre-history) is a carried delay line's content.
     """
     trajs = jax.vmap(lambda p, a: trajectory(p, a, WARMUP_MAX + length))(table.phi, table.alpha)
     ws = jax.vmap(weight_matrix)(table.phi, table.alpha)
     delays = jnp.asarray(table.delay)
     if fixed_phase is None:
         fixed_phase = jnp.zeros(keys.shape[:1], bool)
-    return jax.vmap(
-        lambda k, i, f: _episode(
-            k, trajs[i], ws[i], delays[i], length, noise_sigma, table.max_delay, noise, f
+
+    def one(k, i, f, h=None):
+        return _episode(
+            k,
+            trajs[i],
+            ws[i],
+            delays[i],
+            length,
+            noise_sigma,
+            table.max_delay,
+            noise,
+            f,
+            noise_start,
+            h,
         )
-    )(keys, set_index, fixed_phase)
+
+    if history is None:
+        return jax.vmap(one)(keys, set_index, fixed_phase)
+    return jax.vmap(one)(keys, set_index, fixed_phase, history)

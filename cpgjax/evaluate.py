@@ -4,9 +4,17 @@ This is where the controller meets the environment (paper Sec. III.E, IV.C).  Ev
 evaluation draws, from its own key, its CPG parameter set (one of ``cpg_sets``, uniformly:
 the alternating experiments; or the set the algorithm says the candidate keeps), its
 warm-up phase (random; with ``start_phase="fixed"`` a new candidate starts at the a1
-maximum), its noise (on the signal or in the oscillator state: ``noise_placement``) and
+maximum), its noise (on the signal or in the oscillator state: ``noise_placement``; from
+the delayed kernels' window or from the episode's first output: ``noise_start``) and
 its Gymnasium reset state.  A batch of N flat parameter vectors becomes N episodes simulated in one
 batched physics call.  Fitness is the episode return: higher is better.
+
+The delayed kernels of an episode's first ``delay`` steps read (``delay_line``) the
+oscillator's own pre-history (``history``, cpgjax's default) or a delay line carried by
+the individual (``carried``, the authors' code): zeros for a new individual, the last
+signal values of its previous episode for a survivor, passed as ``history[N, H, 2]``
+(``H`` the CPG sets' largest delay; :func:`signal_tail` computes it from an evaluation,
+with the same :func:`signals` the evaluation uses).
 """
 
 from __future__ import annotations
@@ -22,6 +30,7 @@ from cpgjax import cpg, physics, rbfn
 from cpgjax.morphologies import HALF_CHEETAH
 
 START_PHASES = ("random", "fixed")
+DELAY_LINES = ("history", "carried")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,8 +46,19 @@ class EvalConfig:
     noise_placement: str = "signal"  # or "state" (see cpgjax.cpg)
     start_phase: str = "random"  # or "fixed": a new candidate's episode starts at the a1 max
     engine: physics.EngineOptions = physics.EngineOptions()  # the backends' own settings
+    noise_start: str = "window"  # or "episode": noise from the episode's first output
+    delay_line: str = "history"  # or "carried": the individual's own delay line (history)
 
     def __post_init__(self):
+        if self.noise_start not in cpg.NOISE_STARTS:
+            raise ValueError(
+                f"noise start {self.noise_start!r} is unknown; "
+                f"allowed: {', '.join(cpg.NOISE_STARTS)}"
+            )
+        if self.delay_line not in DELAY_LINES:
+            raise ValueError(
+                f"delay line {self.delay_line!r} is unknown; allowed: {', '.join(DELAY_LINES)}"
+            )
         if self.noise_placement not in cpg.NOISE_PLACEMENTS:
             raise ValueError(
                 f"noise placement {self.noise_placement!r} is unknown; "
@@ -86,9 +106,9 @@ def ravel(params: rbfn.Params) -> jax.Array:
     return ravel_pytree(params)[0]
 
 
-def init_theta(key: jax.Array, config: EvalConfig) -> jax.Array:
-    """Random flat parameters (the network's random init)."""
-    return ravel(rbfn.init(key, config.network))
+def init_theta(key: jax.Array, config: EvalConfig, clamp: bool = True) -> jax.Array:
+    """Random flat parameters (the network's random init; ``clamp``: see :func:`rbfn.init`)."""
+    return ravel(rbfn.init(key, config.network, clamp))
 
 
 def project(config: EvalConfig, theta: jax.Array) -> jax.Array:
@@ -107,27 +127,36 @@ class Episodes(NamedTuple):
     set_index: jax.Array  # [N]
 
 
-def episodes(
+def history_length(config: EvalConfig) -> int:
+    """``H``: the length of a carried delay line (the largest delay of the CPG sets)."""
+    return cpg.set_table(config.cpg_sets).max_delay
+
+
+def signals(
     config: EvalConfig,
-    theta: jax.Array,
     key: jax.Array,
+    n: int,
     set_index: jax.Array | None = None,
     fresh: jax.Array | None = None,
-) -> Episodes:
-    """Actions and initial states of ``theta[N, D]``'s episodes, fresh randomness from ``key``.
+    history: jax.Array | None = None,
+) -> tuple[cpg.Signal, jax.Array]:
+    """The CPG signals ``[n, T, 2]`` of a batch's episodes and their set indices ``[n]``.
 
-    ``set_index[N]`` forces the CPG set of each episode (by default it is drawn);
-    ``fresh[N]`` marks the candidates never evaluated before (by default all), which start
-    at the a1 maximum under ``start_phase="fixed"``.
+    What :func:`episodes` feeds the network, from the same ``key``; ``history[n, H, 2]``
+    is each carried delay line (``delay_line="carried"`` only; None there: zeros).
     """
-    n = theta.shape[0]
-    k_set, k_sig, k_reset = jax.random.split(key, 3)
+    k_set, k_sig, _ = jax.random.split(key, 3)
     table = cpg.set_table(config.cpg_sets)
     if set_index is None:
         set_index = jax.random.randint(k_set, (n,), 0, len(config.cpg_sets))
     fixed = jnp.zeros(n, bool)
     if config.start_phase == "fixed":
         fixed = jnp.ones(n, bool) if fresh is None else jnp.asarray(fresh, bool)
+    if config.delay_line == "carried":
+        if history is None:
+            history = jnp.zeros((n, table.max_delay, 2), jnp.float32)
+    elif history is not None:
+        raise ValueError("a delay-line history was given; allowed: only with delay_line=carried")
     sig = cpg.batch_signal(
         jax.random.split(k_sig, n),
         table,
@@ -136,7 +165,45 @@ def episodes(
         config.noise_sigma,
         config.noise_placement,
         fixed,
+        config.noise_start,
+        history,
     )
+    return sig, set_index
+
+
+def signal_tail(config: EvalConfig, q) -> jax.Array:
+    """The carried delay lines ``[N, H, 2]`` after the evaluation an ``Ask`` ``q`` asks for.
+
+    The last ``H`` signal values the episode fed the network (most recent last), preceded
+    by the line ``q.history`` (zeros if None) where the episode is shorter than ``H``.
+    """
+    n = q.candidates.shape[0]
+    sig, _ = signals(config, q.key, n, q.set_index, q.fresh, q.history)
+    h = history_length(config)
+    if config.steps >= h:
+        return sig.current[:, config.steps - h :]
+    line = jnp.zeros((n, h, 2), sig.current.dtype) if q.history is None else q.history
+    return jnp.concatenate([line, sig.current], axis=1)[:, -h:]
+
+
+def episodes(
+    config: EvalConfig,
+    theta: jax.Array,
+    key: jax.Array,
+    set_index: jax.Array | None = None,
+    fresh: jax.Array | None = None,
+    history: jax.Array | None = None,
+) -> Episodes:
+    """Actions and initial states of ``theta[N, D]``'s episodes, fresh randomness from ``key``.
+
+    ``set_index[N]`` forces the CPG set of each episode (by default it is drawn);
+    ``fresh[N]`` marks the candidates never evaluated before (by default all), which start
+    at the a1 maximum under ``start_phase="fixed"``; ``history[N, H, 2]``: the carried
+    delay lines under ``delay_line="carried"`` (None: zeros, all new; see :func:`signals`).
+    """
+    n = theta.shape[0]
+    _, _, k_reset = jax.random.split(key, 3)
+    sig, set_index = signals(config, key, n, set_index, fresh, history)
     params = jax.vmap(lambda t: unravel(config, t))(theta)
     acts = jax.vmap(lambda p, s: rbfn.actions(p, s, config.network))(params, sig)
     qpos0, qvel0 = jax.vmap(lambda k: physics.reset_state(k, config.morph))(
@@ -165,14 +232,17 @@ def rollout(
     key: jax.Array,
     set_index: jax.Array | None = None,
     fresh: jax.Array | None = None,
+    history: jax.Array | None = None,
 ) -> Outcome:
     """Simulate ``theta[N, D]``: one episode each (see :func:`episodes`)."""
-    return simulate(config, episodes(config, theta, key, set_index, fresh))
+    return simulate(config, episodes(config, theta, key, set_index, fresh, history))
 
 
-def fitness(config: EvalConfig, theta: jax.Array, key: jax.Array, set_index=None, fresh=None):
+def fitness(
+    config: EvalConfig, theta: jax.Array, key: jax.Array, set_index=None, fresh=None, history=None
+):
     """Episode returns ``[N]`` of ``theta[N, D]`` (higher is better; see :func:`episodes`)."""
-    return rollout(config, theta, key, set_index, fresh).ret
+    return rollout(config, theta, key, set_index, fresh, history).ret
 
 
 def assess(

@@ -5,8 +5,9 @@ name           CPG input                          noise EA centres
 ============== ================================= ===== =====================
 nominal_fixed  nominal set                        0     fixed (like PI^BB)
 nominal        nominal set                        0     learned
-alternating    one of nominal/medium/high per     0     learned
-               evaluation, drawn at random
+alternating    nominal/medium/high drawn at       0     learned
+               random (per evaluation or per
+               individual: the protocol)
 alternating_   as alternating                     0.05  learned
 noisy
 ============== ================================= ===== =====================
@@ -16,101 +17,72 @@ All four train Half Cheetah; ``ant_nominal``, ``ant_alternating_noisy``,
 ``walker2d_nominal`` and ``walker2d_alternating_noisy`` are the same tests on the
 paper's future-work bodies (:mod:`cpgjax.morphologies`).
 
-Where the paper's text and its authors' code differ, a :class:`Protocol` says which
-reading a run follows; the default is the paper's text, ``PROTOCOLS["authors-code"]``
-the authors' code.
+Each :class:`Experiment` is a factory: ``get("nominal").config("ea", steps=100)`` is the
+:class:`~cpgjax.config.TrainConfig` of that test for that strategy.  Where the paper's
+text and its authors' code differ, a :class:`~cpgjax.config.Protocol` says which reading
+a run follows; the default is the paper's text, ``PROTOCOLS["authors-code"]`` the
+authors' code.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-from cpgjax import cpg, morphologies, physics
+from cpgjax import cpg, physics
 from cpgjax.algorithms import registry
-from cpgjax.evaluate import START_PHASES, EvalConfig
-from cpgjax.rbfn import RBFNConfig
+from cpgjax.config import PROTOCOLS, Protocol, TrainConfig
+from cpgjax.rbfn import Network
 
 ALGORITHMS = registry.PAPER  # what "both" trains
-CPG_ASSIGNMENTS = ("evaluation", "individual")
-
-
-@dataclasses.dataclass(frozen=True)
-class Protocol:
-    """How an experiment is read where the paper's text and the authors' code differ.
-
-    - ``noise``: ``signal``, noise on the CPG input signal only (the paper's Fig. 3 text),
-      or ``state``, added to the oscillator's activations and fed back (the authors' code);
-    - ``cpg_assignment`` (alternating tests): ``evaluation``, a set drawn for every
-      evaluation ("each agent in the generation and each rollout in the epoch randomly
-      gets one of the three CPG signals"), or ``individual``, drawn when an EA individual
-      is created and kept at every re-evaluation (a PI^BB rollout is its own individual);
-    - ``start_phase`` of a new individual's first episode: ``random`` (a random warm-up)
-      or ``fixed`` (the a1 maximum, as the authors' code; PI^BB rollouts are all new).
-    """
-
-    noise: str = "signal"
-    cpg_assignment: str = "evaluation"
-    start_phase: str = "random"
-
-    def __post_init__(self):
-        for name, value, allowed in [
-            ("noise", self.noise, cpg.NOISE_PLACEMENTS),
-            ("cpg_assignment", self.cpg_assignment, CPG_ASSIGNMENTS),
-            ("start_phase", self.start_phase, START_PHASES),
-        ]:
-            if value not in allowed:
-                raise ValueError(f"{name}={value!r} is unknown; allowed: {', '.join(allowed)}")
-
-
-PROTOCOLS = {
-    "paper": Protocol(),
-    "authors-code": Protocol(noise="state", cpg_assignment="individual", start_phase="fixed"),
-}
+__all__ = ["EXPERIMENTS", "PAPER", "PROTOCOLS", "Experiment", "Protocol", "get"]
 
 
 @dataclasses.dataclass(frozen=True)
 class Experiment:
-    """One of the paper's tests."""
+    """One of the paper's tests: a factory of :class:`~cpgjax.config.TrainConfig` values."""
 
     name: str
     description: str
     cpg_sets: tuple[str, ...]
     noise_sigma: float
-    ea_learn_centres: bool
+    ea_learn_centres: bool  # learning strategies learn the centres (else fixed, like PI^BB)
     generations: int = 500
     steps: int = 1000
     morphology: str = "half_cheetah"  # cpgjax.morphologies
 
-    def eval_config(
+    def config(
         self,
-        algorithm: str,
+        strategy: str = "ea",
         *,
+        settings=None,
+        body: str | None = None,
+        protocol: Protocol | None = None,
+        network: Network | None = None,
+        generations: int | None = None,
         steps: int | None = None,
         backend: str = "auto",
-        network: RBFNConfig | None = None,
-        protocol: Protocol = Protocol(),
-        engine: physics.EngineOptions = physics.EngineOptions(),
-        morphology: str | None = None,
-    ) -> EvalConfig:
-        """The evaluation an algorithm trains on in this experiment (``morphology``: its own)."""
-        learn = self.ea_learn_centres and check_algorithm(algorithm).learns_centres
-        morph = morphologies.get(morphology or self.morphology)
-        net = dataclasses.replace(
-            network or RBFNConfig(),
-            learn_centres=learn,
-            n_outputs=morph.sizes[2],
-            delayed_outputs=morph.delayed_outputs,
-        )
-        return EvalConfig(
+        engine: physics.EngineOptions | None = None,
+        cpg_sets: tuple[str, ...] | None = None,
+        noise_sigma: float | None = None,
+    ) -> TrainConfig:
+        """This test for ``strategy``; every argument left None is the experiment's (or the
+        default).  ``backend="auto"`` is resolved here (:func:`cpgjax.physics.resolve`)."""
+        entry = registry.get(strategy)
+        concrete = backend if backend in physics.ENGINES else physics.resolve(backend)[0]
+        return TrainConfig(
+            experiment=self.name,
+            strategy=strategy,
+            settings=settings,
+            body=body or self.morphology,
+            cpg_sets=self.cpg_sets if cpg_sets is None else tuple(cpg_sets),
+            noise_sigma=self.noise_sigma if noise_sigma is None else noise_sigma,
+            learn_centres=self.ea_learn_centres and entry.learns_centres,
+            protocol=protocol or Protocol(),
+            network=network or Network(),
+            generations=self.generations if generations is None else generations,
             steps=self.steps if steps is None else steps,
-            cpg_sets=self.cpg_sets,
-            noise_sigma=self.noise_sigma,
-            network=net,
-            backend=backend,
-            morph=morph,
-            noise_placement=protocol.noise,
-            start_phase=protocol.start_phase,
-            engine=engine,
+            backend=concrete,
+            engine=engine or physics.EngineOptions(),
         )
 
 
@@ -133,14 +105,14 @@ EXPERIMENTS: dict[str, Experiment] = {
         ),
         Experiment(
             "alternating",
-            "random CPG set per evaluation (Fig. 6)",
+            "the three CPG sets alternating (Fig. 6)",
             cpg.SET_NAMES,
             0.0,
             ea_learn_centres=True,
         ),
         Experiment(
             "alternating_noisy",
-            "random CPG set per evaluation, signal noise 0.05 (Fig. 7)",
+            "the three CPG sets alternating, noise 0.05 (Fig. 7)",
             cpg.SET_NAMES,
             0.05,
             ea_learn_centres=True,
@@ -159,7 +131,7 @@ EXPERIMENTS: dict[str, Experiment] = {
                 ("nominal", "nominal CPG, EA learns centres", ("nominal",), 0.0),
                 (
                     "alternating_noisy",
-                    "random CPG set per evaluation, signal noise 0.05",
+                    "the three CPG sets alternating, noise 0.05",
                     cpg.SET_NAMES,
                     0.05,
                 ),
@@ -178,8 +150,3 @@ def get(name: str) -> Experiment:
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; allowed: {', '.join(EXPERIMENTS)}")
     return EXPERIMENTS[name]
-
-
-def check_algorithm(name: str) -> registry.Strategy:
-    """The registered strategy ``name``, or a ValueError listing them."""
-    return registry.get(name)

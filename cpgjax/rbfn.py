@@ -9,7 +9,9 @@ kernels and front-leg actions 3-5 the delayed ones, which puts the legs in anti-
 
 Centres are either learned (40 more parameters, clamped to the signal's range) or fixed:
 20 points of one nominal period, equidistant in time.  Random init draws weights and
-learned centres from ``N(init_mean, init_std^2)`` (default ``N(-1, 1)``).
+learned centres from ``N(init_mean, init_std^2)`` (default ``N(-1, 1)``) and clamps the
+centres too; ``init(..., clamp=False)`` does not (the authors' initial population: their
+``set_params`` clamps only the children's centres).
 """
 
 from __future__ import annotations
@@ -23,35 +25,38 @@ import jax.numpy as jnp
 import numpy as np
 
 from cpgjax import cpg
+from cpgjax.fields import Checked, ConfigError, setting
 
 
 @dataclasses.dataclass(frozen=True)
-class RBFNConfig:
-    """Static settings of the network."""
+class Network(Checked):
+    """The network's own settings (the paper's by default)."""
 
-    n_kernels: int = 20
-    gamma: float = 25.0
-    n_outputs: int = 6
-    learn_centres: bool = True
-    delayed_kernels: bool = True
-    delayed_outputs: tuple[int, ...] = (3, 4, 5)
-    init_mean: float = -1.0
-    init_std: float = 1.0
+    n_kernels: int = setting(20, "RBF kernels (20)", low=1, high=10_000)
+    gamma: float = setting(25.0, "kernel width gamma (25)", low=0.0, high=1e6, low_open=True)
+    delayed_kernels: bool = setting(
+        True, "delayed kernels: the delayed actuators read the signal half a period earlier"
+    )
+    init_mean: float = setting(-1.0, "mean of the random init (-1)", low=-100.0, high=100.0)
+    init_std: float = setting(1.0, "std of the random init (1)", low=0.0, high=100.0)
 
-    def __post_init__(self):
-        if self.n_kernels < 1:
-            raise ValueError(f"n_kernels={self.n_kernels} is out of range; allowed: >= 1")
-        if not self.gamma > 0:
-            raise ValueError(f"gamma={self.gamma} is out of range; allowed: > 0")
-        if self.n_outputs < 1:
-            raise ValueError(f"n_outputs={self.n_outputs} is out of range; allowed: >= 1")
+
+@dataclasses.dataclass(frozen=True)
+class RBFNConfig(Network):
+    """The network of one body and strategy: its settings, outputs and whether centres learn."""
+
+    n_outputs: int = setting(6, "motor outputs (the body's actuators)", low=1, high=10_000)
+    learn_centres: bool = setting(True, "centres are learned (else fixed on the nominal cycle)")
+    delayed_outputs: tuple[int, ...] = setting(
+        (3, 4, 5), "actuators that read the delayed kernels (the body's gait)"
+    )
+
+    def check(self):
         bad = [i for i in self.delayed_outputs if not 0 <= i < self.n_outputs]
         if bad:
-            raise ValueError(
-                f"delayed_outputs {bad} out of range; allowed: 0..{self.n_outputs - 1}"
+            raise ConfigError(
+                "delayed_outputs", list(self.delayed_outputs), f"indices 0..{self.n_outputs - 1}"
             )
-        if not self.init_std >= 0:
-            raise ValueError(f"init_std={self.init_std} is out of range; allowed: >= 0")
 
 
 class Params(NamedTuple):
@@ -90,8 +95,12 @@ def centre_bound() -> float:
     return bound
 
 
-def init(key: jax.Array, config: RBFNConfig = RBFNConfig()) -> Params:
-    """Random parameters ``N(init_mean, init_std^2)`` (paper IV.B: no warm start)."""
+def init(key: jax.Array, config: RBFNConfig = RBFNConfig(), clamp: bool = True) -> Params:
+    """Random parameters ``N(init_mean, init_std^2)`` (paper IV.B: no warm start).
+
+    ``clamp`` (default, cpgjax) clamps learned centres to the signal's range; ``False``
+    leaves them as drawn, as the authors' initial population (only children are clamped).
+    """
     kw, kc = jax.random.split(key)
     weights = config.init_mean + config.init_std * jax.random.normal(
         kw, (config.n_outputs, config.n_kernels)
@@ -99,7 +108,8 @@ def init(key: jax.Array, config: RBFNConfig = RBFNConfig()) -> Params:
     centres = None
     if config.learn_centres:
         centres = config.init_mean + config.init_std * jax.random.normal(kc, (config.n_kernels, 2))
-        centres = jnp.clip(centres, -centre_bound(), centre_bound())
+        if clamp:
+            centres = jnp.clip(centres, -centre_bound(), centre_bound())
     return Params(weights, centres)
 
 
@@ -122,13 +132,24 @@ def kernels(s: jax.Array, centres: jax.Array, gamma: float) -> jax.Array:
     return jnp.exp(-gamma * d2)
 
 
+def _motor(k: jax.Array, weights: jax.Array) -> jax.Array:
+    """``tanh(k @ weights.T)``, with the same bits whatever the batch it is vmapped over.
+
+    The barrier keeps ``tanh`` out of XLA:CPU's dot fusion (YNNPACK), which absorbs the
+    ``tanh`` only at some batch widths (not where a size-1 seed axis is squeezed away) and
+    rounds it differently from XLA's own ``tanh``: actions 1 ulp apart, and a seed's
+    PI^BB run would depend on how many seeds train with it.
+    """
+    return jnp.tanh(jax.lax.optimization_barrier(k @ weights.T))
+
+
 def actions(params: Params, signal: cpg.Signal, config: RBFNConfig = RBFNConfig()) -> jax.Array:
     """Motor commands ``[T, n_outputs]`` in [-1, 1] for one episode's signal."""
     centres = centres_of(params, config)
-    now = jnp.tanh(kernels(signal.current, centres, config.gamma) @ params.weights.T)
+    now = _motor(kernels(signal.current, centres, config.gamma), params.weights)
     if not config.delayed_kernels or not config.delayed_outputs:
         return now
-    late = jnp.tanh(kernels(signal.delayed, centres, config.gamma) @ params.weights.T)
+    late = _motor(kernels(signal.delayed, centres, config.gamma), params.weights)
     mask = np.zeros(config.n_outputs, bool)
     mask[list(config.delayed_outputs)] = True
     return jnp.where(mask, late, now)

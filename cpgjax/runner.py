@@ -1,52 +1,55 @@
 """The chunked, resumable training loop: where purity ends.
 
-The jitted trainer runs ``chunk`` generations for every seed per call; between calls
-this loop does what cannot be pure: the progress bar, Ctrl-C handling, and orbax
-checkpoints (every ``checkpoint_every`` chunks, at the end, and on Ctrl-C).  A
-checkpoint holds the trainer state, the metrics so far and a fingerprint of the config;
-because randomness depends only on ``(seed, generation)``, resuming from any checkpoint
-ends with exactly the results of an uninterrupted run.
+This is NOT a pure function.  The jitted trainer (:mod:`cpgjax.trainer`) runs ``chunk``
+generations of every seed per call; between calls this loop does what cannot be pure:
+it reports to progress callbacks (:class:`Event`; the console bar, metrics.csv and
+TensorBoard are callbacks in :mod:`cpgjax.progress`), writes checkpoints
+(:mod:`cpgjax.checkpoints`) every ``checkpoint_every`` chunks and at the end, and stops
+cleanly, with a checkpoint, on Ctrl-C or SIGTERM (:mod:`cpgjax.interrupts`), when
+``should_stop()`` says so (a time budget) or at ``stop_after`` (tests).  Because
+randomness depends only on ``(seed, generation)``, resuming from any checkpoint ends with
+exactly the results of an uninterrupted run.
+
+Members of different lengths train together while they overlap: each chunk runs the
+members that are not finished yet, in one physics call per generation.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import json
 import logging
-import shutil
-import signal
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import jax
 import numpy as np
 
-from cpgjax import distributed
+from cpgjax import checkpoints, distributed, interrupts, physics
 from cpgjax import trainer as trainer_lib
 from cpgjax.algorithms import registry
+from cpgjax.checkpoints import NoCheckpoint, RunError
+from cpgjax.config import Execution, TrainConfig, fingerprint_of
 
 log = logging.getLogger(__name__)
 
-
-CALLBACK_BACKENDS = ("mujoco", "warp")
-"""Backends whose physics is one host call per batch: their runs use one device."""
-
-
-class RunError(Exception):
-    """A run cannot start or continue (bad checkpoint, config mismatch, ...)."""
+__all__ = ["Event", "Interrupted", "NoCheckpoint", "RunError", "RunResult", "run", "run_group"]
 
 
 class Interrupted(Exception):
-    """Ctrl-C: a checkpoint was written; ``--resume`` continues."""
+    """The run stopped early (Ctrl-C, SIGTERM, a budget); a checkpoint was written."""
+
+    def __init__(self, message: str, signal: str | None = None):
+        super().__init__(message)
+        self.signal = signal
 
 
 @dataclasses.dataclass
 class RunResult:
-    """A finished (or resumed-and-finished) run of one algorithm over several seeds."""
+    """A finished run of one member over several seeds."""
 
-    config: trainer_lib.TrainConfig
+    config: TrainConfig
     seeds: list[int]
     best: np.ndarray  # [S, G] best fitness per generation
     mean: np.ndarray  # [S, G] mean fitness per generation
@@ -56,178 +59,37 @@ class RunResult:
     state: Any
 
 
-def fingerprint(config: trainer_lib.TrainConfig, seeds) -> dict:
-    """What must match for a checkpoint to be resumed (generations may grow)."""
-    d = dataclasses.asdict(config)
-    d.pop("generations")
-    d["steps"] = config.eval_config.steps
-    d["backend"] = trainer_lib.evaluate.physics.resolve_backend(config.backend)
-    d.pop("morphology")  # by its resolved name; Half Cheetah's runs predate the field
-    body = config.eval_config.morph.name
-    if body != "half_cheetah":
-        d["morphology"] = body
-    engine = d.pop("engine")
-    if d["backend"] == "mjx":  # solver settings change the numbers; warp's launch mode does not
-        d["mjx"] = engine["mjx"]
-    d["seeds"] = [int(s) for s in seeds]
-    return json.loads(json.dumps(d))
+@dataclasses.dataclass(frozen=True)
+class Event:
+    """What the loop tells its progress callbacks (``kind``: start, chunk, checkpoint, end)."""
+
+    kind: str
+    done: int  # generations done (of the longest member)
+    total: int  # generations of the longest member
+    members: tuple[TrainConfig, ...]
+    seeds: list[int]
+    best: np.ndarray  # [M, S, done]; NaN past a member's own end
+    mean: np.ndarray  # [M, S, done]
+    wall: np.ndarray  # [done] seconds since the start
+    rate: float = 0.0  # env steps per second of the last chunk
+    env_steps: np.ndarray | None = None  # [M, done] cumulative env steps per seed
+
+    def member_done(self, i: int) -> int:
+        return min(self.done, self.members[i].generations)
 
 
-class _CtrlC:
-    """While active, the first Ctrl-C sets a flag; a second one interrupts at once."""
-
-    def __init__(self):
-        self.hit = False
-
-    def __enter__(self):
-        try:
-            self._old = signal.signal(signal.SIGINT, self._handle)
-        except ValueError:  # not the main thread
-            self._old = None
-        return self
-
-    def _handle(self, signum, frame):
-        if self.hit:
-            raise KeyboardInterrupt
-        self.hit = True
-
-    def __exit__(self, *exc):
-        if self._old is not None:
-            signal.signal(signal.SIGINT, self._old)
+ProgressFn = Callable[[Event], None]
 
 
-def _manager(directory: Path):
-    import orbax.checkpoint as ocp
-
-    kw = {}
-    if jax.process_count() > 1:  # only process 0 saves; each process restores on its own
-        me = jax.process_index()
-        kw["multiprocessing_options"] = ocp.options.MultiprocessingOptions(
-            primary_host=me, active_processes={me}
-        )
-    opts = ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False, **kw)
-    return ocp.CheckpointManager(directory.absolute(), options=opts)
+def env_steps(config: TrainConfig, algorithm, generations: int) -> np.ndarray:
+    """Cumulative env steps per seed after each of ``generations`` generations."""
+    first = registry.get(config.strategy).init_evaluations(config.settings, config.protocol)
+    per = algorithm.evaluations_per_step
+    return (first + per * np.arange(1, generations + 1)) * config.steps
 
 
-class NoCheckpoint(RunError):
-    """No complete checkpoint exists yet (the run stopped before its first one)."""
-
-
-def digest(state, history: dict) -> str:
-    """SHA-256 of every array of a checkpoint (dtype, shape and bytes, in tree order)."""
-    h = hashlib.sha256()
-    for leaf in jax.tree_util.tree_leaves((state, history)):
-        a = np.ascontiguousarray(np.asarray(leaf))
-        h.update(f"{a.dtype.str}{a.shape}".encode())
-        h.update(a.tobytes())
-    return h.hexdigest()
-
-
-def _clean_temporary(directory: Path) -> None:
-    """Remove what a kill during a checkpoint write left behind (never a finished step)."""
-    for p in directory.glob("*.orbax-checkpoint-tmp*"):
-        log.warning("removing an unfinished checkpoint write: %s", p)
-        shutil.rmtree(p, ignore_errors=True)
-
-
-def save_checkpoint(directory: Path, state, history: dict, meta: dict) -> None:
-    """Write one checkpoint with the digest of its arrays.
-
-    orbax writes it atomically (temp folder, then rename); the manager keeps the two
-    newest steps, and only steps that :func:`load_checkpoint` verified survive a resume,
-    so the rotation never deletes the last valid one.
-    """
-    import orbax.checkpoint as ocp
-
-    step = int(meta["generation"])
-    mngr = _manager(directory)
-    if step in mngr.all_steps():
-        return
-    meta = dict(meta, digest=digest(state, history))
-    mngr.save(
-        step,
-        args=ocp.args.Composite(
-            state=ocp.args.StandardSave(state),
-            history=ocp.args.StandardSave(history),
-            meta=ocp.args.JsonSave(meta),
-        ),
-    )
-    mngr.wait_until_finished()
-    mngr.close()
-
-
-def _restore_step(mngr, step: int, abstract, fp: dict, directory: Path):
-    """``(state, history, meta)`` of one step, verified against its digest."""
-    import orbax.checkpoint as ocp
-
-    meta = dict(mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
-    if meta.get("fingerprint") != fp:
-        raise RunError(
-            f"checkpoint in {directory} is from another configuration; "
-            "use a new --out or --force to start over"
-        )
-    r = mngr.restore(
-        step,
-        args=ocp.args.Composite(
-            state=ocp.args.StandardRestore(abstract),
-            history=ocp.args.StandardRestore(),
-        ),
-    )
-    history = {k: np.asarray(v) for k, v in r["history"].items()}
-    if meta.get("digest") != digest(r["state"], history):
-        raise ValueError("its arrays do not match the digest written with them")
-    return r["state"], history, meta
-
-
-def load_checkpoint(directory: Path, abstract, fp: dict) -> tuple[Any, dict, dict]:
-    """The newest valid checkpoint ``(state, history, meta)``; ``abstract``: the state's shapes.
-
-    Every step is verified against the digest written with it.  A damaged newest step is
-    reported, removed and the next older one tried; :class:`NoCheckpoint` when no step
-    exists, RunError when every step is damaged or one is from another configuration.
-    """
-    if not directory.exists():
-        raise NoCheckpoint(f"no checkpoint to resume in {directory}")
-    _clean_temporary(directory)
-    try:
-        mngr = _manager(directory)
-        steps = sorted(mngr.all_steps(), reverse=True)
-    except Exception as e:  # orbax raises many types for damaged folders
-        raise RunError(f"checkpoints in {directory} are unreadable ({_first_line(e)})") from None
-    if not steps:
-        raise NoCheckpoint(f"no checkpoint to resume in {directory}")
-    problems = []
-    for step in steps:
-        try:
-            out = _restore_step(mngr, step, abstract, fp, directory)
-        except RunError:
-            raise
-        except Exception as e:
-            problems.append(f"step {step}: {_first_line(e)}")
-            log.warning("checkpoint step %d in %s is damaged (%s)", step, directory, problems[-1])
-            continue
-        for bad in steps[: steps.index(step)]:  # newer and damaged: never resumed, never kept
-            mngr.delete(bad)
-        if problems:
-            print(
-                f"cpgjax: the newest checkpoint was damaged ({'; '.join(problems)}); "
-                f"resuming from generation {step}",
-                flush=True,
-            )
-        mngr.close()
-        return out
-    raise RunError(
-        f"every checkpoint in {directory} is damaged ({'; '.join(problems)}); "
-        "pass --force to start over"
-    )
-
-
-def _first_line(e: BaseException) -> str:
-    return str(e).splitlines()[0][:200] if str(e) else type(e).__name__
-
-
-def run(config: trainer_lib.TrainConfig, seeds, checkpoint_dir: Path, **kw) -> RunResult:
-    """Train ``config`` for every seed, chunk by chunk, with checkpoints (see :func:`run_group`)."""
+def run(config: TrainConfig, seeds, checkpoint_dir: Path, **kw) -> RunResult:
+    """Train one member for every seed (see :func:`run_group`)."""
     return run_group([config], seeds, checkpoint_dir, **kw)[0]
 
 
@@ -236,63 +98,63 @@ def run_group(
     seeds,
     checkpoint_dir: Path,
     *,
+    execution: Execution = Execution(),
     resume: bool = False,
-    chunk: int = 10,
-    checkpoint_every: int = 5,
-    progress: bool = True,
-    label: str | None = None,
+    progress_fn: ProgressFn | None = None,
+    should_stop: Callable[[], str | None] | None = None,
     stop_after: int | None = None,
-    devices: int | None = None,
-    on_ready=None,
+    on_ready: Callable[[], None] | None = None,
+    legacy_fingerprint: dict | None = None,
 ) -> list[RunResult]:
-    """Train several configurations together (:func:`cpgjax.trainer.make_group`).
+    """Train several members together (:func:`cpgjax.trainer.make_group`), resumably.
 
     One checkpoint folder holds the whole group.  The seeds are split over this run's
-    processes (:mod:`cpgjax.distributed`) and each process's block over ``devices``
-    local devices (default: all).  ``resume`` continues from the newest valid checkpoint
-    (from generation 0 when none was written yet).  ``on_ready()`` is called once the
-    checkpoint is verified, before any work: the CLI writes its config there, so a
-    refused resume changes nothing on disk.  ``stop_after`` (generations) simulates an
-    interruption: it checkpoints and raises :class:`Interrupted` there (tests use it).
-    Returns one :class:`RunResult` per configuration, in order.
+    processes (:mod:`cpgjax.distributed`) and each process's block over
+    ``execution.devices`` local devices (default: all; one for host-callback backends).
+    ``resume`` continues from the newest valid checkpoint (from generation 0 when none
+    was written yet).  ``on_ready()`` is called once the checkpoint is verified, before any
+    work (the CLI writes its config there: a refused resume changes nothing on disk).
+    Returns one :class:`RunResult` per member, in order.
     """
     seeds = [int(s) for s in seeds]
-    if chunk < 1:
-        raise RunError(f"chunk={chunk} is out of range; allowed: >= 1")
-    configs = trainer_lib.check_group(configs)
+    configs = tuple(configs)
+    trainer_lib.check_group(configs, same_generations=False)
     block = distributed.local_block(len(seeds))
     local = np.asarray(seeds[block])
-    backend = trainer_lib.evaluate.physics.resolve_backend(configs[0].backend)
-    if backend in CALLBACK_BACKENDS:
+    devices = execution.devices
+    if physics.ENGINES[configs[0].backend].host_callback:
         if devices not in (None, 1):
             raise RunError(
-                f"devices={devices} shards seeds over devices, which the {backend} backend "
-                "does not use: it simulates each generation in one host call (every core, "
-                "or one GPU); allowed: devices=1"
+                f"devices={devices} shards seeds over devices, which the {configs[0].backend} "
+                "backend does not use: it simulates each generation in one host call (every "
+                "core, or one GPU); allowed: devices=1"
             )
         devices = 1
     devs = distributed.devices_for(len(local), devices)
-    tr = trainer_lib.make_group(configs)
-    total = configs[0].n_generations
-    steps = configs[0].eval_config.steps
-    fp = {"members": [fingerprint(c, seeds) for c in configs]}
-    evals = [a.evaluations_per_step for a in tr.algorithms]
-    n_members = len(configs)
+    lengths = np.array([c.generations for c in configs])
+    total = int(lengths.max())
+    fp = fingerprint_of(configs, seeds)
+    groups: dict[tuple[int, ...], trainer_lib.Group] = {}
 
-    best = np.zeros((n_members, len(seeds), 0), np.float32)
-    mean = np.zeros((n_members, len(seeds), 0), np.float32)
+    def group(active: tuple[int, ...]) -> trainer_lib.Group:
+        if active not in groups:
+            groups[active] = trainer_lib.make_group([configs[i] for i in active])
+        return groups[active]
+
+    everyone = tuple(range(len(configs)))
+    full = group(everyone)
+    m, s = len(configs), len(seeds)
+    best = np.zeros((m, s, 0), np.float32)
+    mean = np.zeros((m, s, 0), np.float32)
     wall = np.zeros((0,), np.float64)
     state = None
     if resume:
-        abstract = jax.eval_shape(tr.init_keys, trainer_lib.seed_keys(seeds))
+        abstract = jax.eval_shape(full.init_keys, trainer_lib.seed_keys(seeds))
         try:
-            state, hist, _ = load_checkpoint(checkpoint_dir, abstract, fp)
+            state, hist, _ = checkpoints.load(checkpoint_dir, abstract, fp, legacy_fingerprint)
         except NoCheckpoint as e:
             if distributed.is_main():
-                print(
-                    f"cpgjax: {e} (the run stopped before its first); starting from generation 0",
-                    flush=True,
-                )
+                print(f"cpgjax: {e}; starting from generation 0", flush=True)
         else:
             state = jax.tree_util.tree_map(lambda x: x[block], state)
             best, mean, wall = hist["best"], hist["mean"], hist["wall"]
@@ -304,90 +166,107 @@ def run_group(
     if on_ready is not None:
         on_ready()
     if state is None:
-        state = tr.init(local)
-    state = distributed.shard_seeds(state, devs)
+        state = full.init(local)
+    state = list(distributed.shard_seeds(state, devs))
     done = best.shape[-1]
     offset = float(wall[-1]) if len(wall) else 0.0
+    steps = [env_steps(c, a, total) for c, a in zip(configs, full.algorithms, strict=True)]
 
-    def checkpoint():
-        meta = {"generation": int(best.shape[-1]), "fingerprint": fp}
-        hist = {"best": best, "mean": mean, "wall": wall}
-        everything = distributed.gather(state)
+    def event(kind: str, rate: float = 0.0) -> Event:
+        return Event(
+            kind, done, total, configs, seeds, best, mean, wall, rate,
+            np.stack([x[:done] for x in steps]),
+        )  # fmt: skip
+
+    def report(kind: str, rate: float = 0.0) -> None:
+        if progress_fn is not None and distributed.is_main():
+            progress_fn(event(kind, rate))
+
+    def checkpoint() -> None:
+        meta = {"generation": int(done), "fingerprint": fp}
+        everything = distributed.gather(tuple(state))
         if distributed.is_main():
-            save_checkpoint(checkpoint_dir, everything, hist, meta)
-        distributed.barrier(f"checkpoint-{meta['generation']}")
+            checkpoints.save(
+                checkpoint_dir, everything, {"best": best, "mean": mean, "wall": wall}, meta
+            )
+        distributed.barrier(f"checkpoint-{done}")
+        report("checkpoint")
 
-    if label is None:
-        label = ", ".join(f"{c.experiment}/{c.algorithm}" for c in configs)
-        label = label if n_members <= 2 else f"{n_members} runs"
-    bar = _bar(total, done, label, progress and distributed.is_main())
+    report("start")
     t0 = time.perf_counter()
     chunks = 0
     warned: set = set()
-    with _CtrlC() as ctrl_c:
+    with interrupts.handled():
         while done < total:
-            n = min(chunk, total - done)
+            active = tuple(i for i in everyone if lengths[i] > done)
+            n = min(execution.chunk, int(lengths[list(active)].min()) - done)
             if stop_after is not None:
                 n = min(n, max(stop_after - done, 1))
             t_start = time.perf_counter()
-            state, ms = tr.run_chunk(state, n)
-            ms = [distributed.gather(trainer_lib.metrics_to_numpy(m)) for m in ms]
+            new, ms = group(active).run_chunk(tuple(state[i] for i in active), n)
+            for i, st in zip(active, new, strict=True):
+                state[i] = st
+            ms = [distributed.gather(trainer_lib.metrics_to_numpy(x)) for x in ms]
             t_end = time.perf_counter()
-            best = np.concatenate([best, np.stack([m["best"] for m in ms])], axis=-1)
-            mean = np.concatenate([mean, np.stack([m["mean"] for m in ms])], axis=-1)
-            per = np.linspace(t_start, t_end, n + 1)[1:] - t0 + offset
-            wall = np.concatenate([wall, per])
+            chunk_best = np.full((m, s, n), np.nan, np.float32)
+            chunk_mean = np.full((m, s, n), np.nan, np.float32)
+            for i, x in zip(active, ms, strict=True):
+                chunk_best[i], chunk_mean[i] = x["best"], x["mean"]
+            best = np.concatenate([best, chunk_best], axis=-1)
+            mean = np.concatenate([mean, chunk_mean], axis=-1)
+            wall = np.concatenate([wall, np.linspace(t_start, t_end, n + 1)[1:] - t0 + offset])
             done += n
             chunks += 1
-            for c, m in zip(configs, ms, strict=True):
-                dead = np.flatnonzero(np.all(np.isnan(m["best"]), axis=-1))
-                key = (c.experiment, c.algorithm)
-                if len(dead) and key not in warned:
-                    warned.add(key)
-                    log.warning(
-                        "%s/%s: every episode of seed(s) %s returned NaN in generations %d-%d "
-                        "(diverged physics or non-finite parameters); those seeds cannot recover",
-                        *key,
-                        [seeds[block][i] for i in dead],
-                        done - n + 1,
-                        done,
-                    )
-            rate = n * sum(evals) * steps * len(seeds) / max(t_end - t_start, 1e-9)
-            bar.update(n)
-            bar.set_postfix_str(
-                " ".join(
-                    f"{c.algorithm} {np.nanmax(m['best'][:, -1]):.0f}"
-                    for c, m in zip(configs, ms, strict=True)
-                )[:60]
-                + f" | {rate:,.0f} steps/s"
+            _warn_dead(
+                configs, active, ms, [seeds[block][j] for j in range(len(local))], done, n, warned
             )
-            if done >= total or chunks % checkpoint_every == 0:
+            episodes = sum(full.algorithms[i].evaluations_per_step for i in active)
+            rate = n * episodes * configs[0].steps * s / max(t_end - t_start, 1e-9)
+            report("chunk", rate)
+            stop = interrupts.requested() or (should_stop() if should_stop else None)
+            if stop_after is not None and done >= stop_after and done < total:
+                stop = stop or "stop_after"
+            if done >= total or chunks % execution.checkpoint_every == 0 or stop:
                 checkpoint()
-            if ctrl_c.hit or (stop_after is not None and done >= stop_after and done < total):
-                checkpoint()
-                bar.close()
-                raise Interrupted(f"stopped at generation {done} of {total}; checkpoint saved")
-    bar.close()
-    best_params = distributed.gather(tr.best(state))
+            if stop and done < total:
+                raise Interrupted(
+                    f"stopped at generation {done} of {total} ({_why(stop)}); checkpoint saved",
+                    stop if stop in interrupts.SIGNALS else None,
+                )
+    best_params = distributed.gather(full.best(tuple(state)))
+    report("end")
     results = []
     for i, c in enumerate(configs):
-        init_evals = registry.get(c.algorithm).init_evaluations(c)
-        env_steps = (init_evals + evals[i] * np.arange(1, total + 1)) * steps
+        g = c.generations
         results.append(
-            RunResult(c, seeds, best[i], mean[i], wall, env_steps, best_params[i], state[i])
+            RunResult(
+                c,
+                seeds,
+                best[i, :, :g],
+                mean[i, :, :g],
+                wall[:g],
+                steps[i][:g],
+                best_params[i],
+                state[i],
+            )
         )
     return results
 
 
-def _bar(total: int, initial: int, desc: str, enabled: bool):
-    from tqdm.auto import tqdm
+def _why(stop: str) -> str:
+    return {"SIGINT": "Ctrl-C", "SIGTERM": "SIGTERM", "stop_after": "as asked"}.get(stop, stop)
 
-    return tqdm(
-        total=total,
-        initial=initial,
-        desc=desc,
-        unit="gen",
-        disable=not enabled,
-        dynamic_ncols=True,
-        leave=True,
-    )
+
+def _warn_dead(configs, active, ms, local_seeds, done, n, warned) -> None:
+    for i, x in zip(active, ms, strict=True):
+        dead = np.flatnonzero(np.all(np.isnan(x["best"]), axis=-1))
+        if len(dead) and i not in warned:
+            warned.add(i)
+            log.warning(
+                "%s: every episode of seed(s) %s returned NaN in generations %d-%d "
+                "(diverged physics or non-finite parameters); those seeds cannot recover",
+                configs[i].label,
+                [local_seeds[j] for j in dead],
+                done - n + 1,
+                done,
+            )

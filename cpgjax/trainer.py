@@ -16,7 +16,6 @@ Randomness is a function of ``(seed, generation)`` only, so a run split into chu
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 from typing import Any, NamedTuple
 
@@ -24,49 +23,11 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import evaluate, experiments
-from cpgjax.algorithms import Algorithm, Metrics, ea, evosax_es, pibb, registry
+from cpgjax import evaluate
+from cpgjax.algorithms import Algorithm, Metrics, registry
+from cpgjax.config import SEED_LIMIT, TrainConfig
 
-
-@dataclasses.dataclass(frozen=True)
-class TrainConfig:
-    """Everything that determines a training run's numbers."""
-
-    experiment: str = "alternating_noisy"
-    algorithm: str = "ea"
-    generations: int | None = None  # None: the experiment's (500)
-    steps: int | None = None  # None: the experiment's (1000)
-    backend: str = "auto"
-    ea: ea.EAConfig = ea.EAConfig()
-    pibb: pibb.PIBBConfig = pibb.PIBBConfig()
-    es: evosax_es.ESConfig = evosax_es.ESConfig()
-    protocol: experiments.Protocol = experiments.Protocol()
-    engine: evaluate.physics.EngineOptions = evaluate.physics.EngineOptions()
-    morphology: str | None = None  # None: the experiment's (Half Cheetah for the paper's)
-
-    def __post_init__(self):
-        experiments.get(self.experiment)
-        experiments.check_algorithm(self.algorithm)
-        if self.generations is not None and self.generations < 1:
-            raise ValueError(f"generations={self.generations} is out of range; allowed: >= 1")
-        if self.steps is not None and self.steps < 1:
-            raise ValueError(f"steps={self.steps} is out of range; allowed: >= 1")
-        _ = self.eval_config  # validates the combination
-
-    @property
-    def n_generations(self) -> int:
-        return self.generations or experiments.get(self.experiment).generations
-
-    @property
-    def eval_config(self) -> evaluate.EvalConfig:
-        return experiments.get(self.experiment).eval_config(
-            self.algorithm,
-            steps=self.steps,
-            backend=self.backend,
-            protocol=self.protocol,
-            engine=self.engine,
-            morphology=self.morphology,
-        )
+__all__ = ["Group", "TrainConfig", "TrainState", "Trainer", "make_group", "make_train"]
 
 
 class TrainState(NamedTuple):
@@ -82,17 +43,13 @@ def build_algorithm(config: TrainConfig) -> Algorithm:
     ec = config.eval_config
     own_sets = config.protocol.cpg_assignment == "individual" and len(ec.cpg_sets) > 1
     build = registry.Build(
-        config,
-        functools.partial(evaluate.init_theta, config=ec),
-        functools.partial(evaluate.project, ec),
-        len(ec.cpg_sets) if own_sets else 0,
-        evaluate.dim(ec),
+        init_theta=functools.partial(evaluate.init_theta, config=ec),
+        project=functools.partial(evaluate.project, ec),
+        n_sets=len(ec.cpg_sets) if own_sets else 0,
+        dim=evaluate.dim(ec),
+        protocol=config.protocol,
     )
-    return registry.get(config.algorithm).make(build)
-
-
-SEED_LIMIT = 2**64
-"""Seeds are integers in ``[0, 2**64)``; each maps to its own key."""
+    return registry.get(config.strategy).make(config.settings, build)
 
 
 def seed_keys(seeds) -> np.ndarray:
@@ -141,22 +98,20 @@ class Group(NamedTuple):
     best: Any  # states -> tuple of [S, D]
 
 
-def check_group(configs) -> tuple[TrainConfig, ...]:
-    """``configs`` as a tuple, if they can share one physics call per generation."""
+def check_group(configs, same_generations: bool = True) -> tuple[TrainConfig, ...]:
+    """``configs`` as a tuple, if they can share one physics call per generation (the
+    runner also trains members of different lengths together: ``same_generations=False``)."""
     configs = tuple(configs)
-    resolve = evaluate.physics.resolve_backend
     if not configs:
         raise ValueError("a training group needs at least one configuration")
     first = configs[0]
+    what = ("steps", "backend", "body") + (("generations",) if same_generations else ())
     for c in configs[1:]:
-        for what, a, b in [
-            ("generations", c.n_generations, first.n_generations),
-            ("steps", c.eval_config.steps, first.eval_config.steps),
-            ("backend", resolve(c.backend), resolve(first.backend)),
-        ]:
+        for name in what:
+            a, b = getattr(c, name), getattr(first, name)
             if a != b:
                 raise ValueError(
-                    f"{what}={a!r} of {c.experiment}/{c.algorithm} differs from {b!r}; "
+                    f"{name}={a!r} of {c.label} differs from {b!r}; "
                     "allowed: one value for every member of a group"
                 )
     return configs
@@ -167,7 +122,9 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
 
     Each generation every member asks for its candidates, all members' episodes run in
     one batched physics call, and each member is told its own returns: exactly what
-    each member's ``step`` computes alone, with one simulation instead of several.
+    each member's ``step`` computes alone, with one simulation instead of several.  The
+    members with a ``pre_ask`` (the EA re-evaluating its population before selection)
+    first have their preliminary evaluations run together in one call of their own.
     """
     algs = tuple(build_algorithm(c) for c in configs)
     ecs = tuple(c.eval_config for c in configs)
@@ -175,7 +132,7 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
     def evaluate_together(members, asks):
         """Returns of the asks of ``members`` (indices), all in one physics call."""
         eps = [
-            evaluate.episodes(ecs[i], q.candidates, q.key, q.set_index, q.fresh)
+            evaluate.episodes(ecs[i], q.candidates, q.key, q.set_index, q.fresh, q.history)
             for i, q in zip(members, asks, strict=True)
         ]
         batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *eps)
@@ -193,9 +150,16 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
         return tuple(TrainState(s, raw_key, jnp.int32(0)) for s in states)
 
     def step_all(states, _):
-        asks = [a.ask(s.alg, _generation_key(s)) for a, s in zip(algs, states, strict=True)]
+        keys = [_generation_key(s) for s in states]
+        alg_states = [s.alg for s in states]
+        pre = [i for i, a in enumerate(algs) if a.pre_ask is not None]
+        if pre:  # the preliminary evaluations, one physics call, before anyone asks
+            asks = [algs[i].pre_ask(alg_states[i], keys[i]) for i in pre]
+            for i, q, f in zip(pre, asks, evaluate_together(pre, asks), strict=True):
+                alg_states[i] = algs[i].pre_tell(alg_states[i], q, f)
+        asks = [a.ask(s, k) for a, s, k in zip(algs, alg_states, keys, strict=True)]
         rets = evaluate_together(range(len(algs)), asks)
-        out = [a.tell(s.alg, q, f) for a, s, q, f in zip(algs, states, asks, rets, strict=True)]
+        out = [a.tell(s, q, f) for a, s, q, f in zip(algs, alg_states, asks, rets, strict=True)]
         new = tuple(
             TrainState(o[0], s.key, s.generation + 1) for o, s in zip(out, states, strict=True)
         )
@@ -210,7 +174,7 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
     return algs, init_one, chunk_one, best_one
 
 
-def _jitted(init_one, chunk_one, best_one, generations: int):
+def _jitted(init_one, chunk_one, best_one, generations: int | None):
     """Seed-vmapped, jitted ``init``, ``run_chunk``, ``train``, ``best`` of per-seed functions."""
 
     init_keys = jax.jit(jax.vmap(init_one))
@@ -221,6 +185,8 @@ def _jitted(init_one, chunk_one, best_one, generations: int):
     run_chunk = jax.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
 
     def train(seeds):
+        if generations is None:
+            raise ValueError("train() needs members of one length; the runner trains others")
         return run_chunk(init(seeds), generations)
 
     return init_keys, init, run_chunk, train, jax.jit(jax.vmap(best_one))
@@ -229,13 +195,17 @@ def _jitted(init_one, chunk_one, best_one, generations: int):
 def make_group(configs) -> Group:
     """Build the jitted, seed-vmapped trainer of several configurations trained together.
 
-    The members must share generations, episode length and backend; their seeds are the
-    same.  On an accelerator this turns the members' sequential physics into one wider
-    batch (the whole paper grid runs as one program); results equal separate runs.
+    The members must share episode length, backend and body; their seeds are the same.
+    On an accelerator this turns the members' sequential physics into one wider batch (the
+    whole paper grid runs as one program); results equal separate runs.  ``train`` needs
+    members of one length (``run_chunk`` does not: :mod:`cpgjax.runner` trains members of
+    different lengths together while they overlap).
     """
-    configs = check_group(configs)
+    configs = check_group(configs, same_generations=False)
     algs, init_one, chunk_one, best_one = _group_functions(configs)
-    return Group(configs, algs, *_jitted(init_one, chunk_one, best_one, configs[0].n_generations))
+    lengths = {c.generations for c in configs}
+    gens = lengths.pop() if len(lengths) == 1 else None
+    return Group(configs, algs, *_jitted(init_one, chunk_one, best_one, gens))
 
 
 def make_train(config: TrainConfig) -> Trainer:
@@ -247,7 +217,7 @@ def make_train(config: TrainConfig) -> Trainer:
         return states[0], metrics[0]
 
     fns = _jitted(
-        lambda k: init_one(k)[0], chunk_single, lambda s: best_one((s,))[0], config.n_generations
+        lambda k: init_one(k)[0], chunk_single, lambda s: best_one((s,))[0], config.generations
     )
     return Trainer(config, alg, *fns)
 

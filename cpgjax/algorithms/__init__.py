@@ -3,10 +3,15 @@
 Each algorithm is built by a factory that closes over its static config and returns an
 :class:`Algorithm` of pure functions; it never sees the fitness function.  The caller
 evaluates: ``q = ask(state, key)``, then ``tell(state, q, f)`` with
-``f = fitness(q.candidates, q.key, q.set_index, q.fresh)`` (higher is better).  An
+``f = fitness(q.candidates, q.key, q.set_index, q.fresh)`` (higher is better; with
+``q.history`` too when the ask carries delay lines).  An
 algorithm whose first state needs evaluations (the EA's initial population) says so with
-``init_ask`` / ``init_tell``.  So a caller can batch the candidates of several algorithms
-into one physics call, the first generation's included (:func:`cpgjax.trainer.make_group`).
+``init_ask`` / ``init_tell``; one that needs a preliminary evaluation every step, whose
+results its ``ask`` depends on (the EA re-evaluating its population before selection,
+as the authors' code), with ``pre_ask`` / ``pre_tell``: a step is then two dependent
+evaluations.  So a caller can batch the candidates of several algorithms
+into one physics call per phase, the first generation's included
+(:func:`cpgjax.trainer.make_group`).
 :meth:`Algorithm.start` and :meth:`Algorithm.step` are the one-algorithm shorthands; all
 of it is jittable and works under ``vmap`` (over seeds) and ``lax.scan`` (over generations).
 """
@@ -20,7 +25,7 @@ import jax
 import jax.numpy as jnp
 
 Fitness = Callable[..., jax.Array]
-"""``fitness(theta[N, D], key, set_index=None, fresh=None) -> [N]`` (see :class:`Ask`)."""
+"""``fitness(theta[N, D], key, set_index=None, fresh=None[, history]) -> [N]`` (:class:`Ask`)."""
 
 
 class Metrics(NamedTuple):
@@ -39,6 +44,7 @@ class Ask(NamedTuple):
     aux: Any = None  # what ``tell`` needs besides the fitness (the algorithm's own)
     set_index: Any = None  # [N] int CPG set each candidate keeps (None: drawn per evaluation)
     fresh: Any = None  # [N] bool: candidates never evaluated before (None: all are)
+    history: Any = None  # [N, H, 2] carried delay lines, most recent last (None: zeros)
 
 
 class Algorithm(NamedTuple):
@@ -52,6 +58,8 @@ class Algorithm(NamedTuple):
     evaluations_per_step: int
     init_ask: Callable[[Any, jax.Array], Ask] | None = None  # (state, init's key): None: none
     init_tell: Callable[[Any, Ask, jax.Array], Any] | None = None  # -> the first state
+    pre_ask: Callable[[Any, jax.Array], Ask] | None = None  # (state, step's key): None: none
+    pre_tell: Callable[[Any, Ask, jax.Array], Any] | None = None  # -> the state ``ask`` reads
 
     def start(self, key: jax.Array, fitness: Fitness) -> Any:
         """The first state, its evaluations (if any) done with ``fitness``."""
@@ -62,14 +70,19 @@ class Algorithm(NamedTuple):
         return self.init_tell(state, q, evaluate(fitness, q))
 
     def step(self, state: Any, key: jax.Array, fitness: Fitness) -> tuple[Any, Metrics]:
-        """One generation: ask, evaluate the candidates with ``fitness``, tell."""
+        """One generation: (pre-ask, evaluate, pre-tell,) ask, evaluate with ``fitness``, tell."""
+        if self.pre_ask is not None:
+            q = self.pre_ask(state, key)
+            state = self.pre_tell(state, q, evaluate(fitness, q))
         q = self.ask(state, key)
         return self.tell(state, q, evaluate(fitness, q))
 
 
 def evaluate(fitness: Fitness, q: Ask) -> jax.Array:
-    """``fitness`` of what ``q`` asks for."""
-    return fitness(q.candidates, q.key, q.set_index, q.fresh)
+    """``fitness`` of what ``q`` asks for (``q.history`` passed only when it has one)."""
+    if q.history is None:
+        return fitness(q.candidates, q.key, q.set_index, q.fresh)
+    return fitness(q.candidates, q.key, q.set_index, q.fresh, q.history)
 
 
 def rank_key(f: jax.Array) -> jax.Array:

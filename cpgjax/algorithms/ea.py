@@ -22,6 +22,42 @@ Sorting ranks NaN last and is stable (parents before children on ties).
 Per-individual CPG sets (``n_sets > 0``, the authors' code): an individual draws its CPG
 set when it is created (the initial population, each child) and keeps it at every
 re-evaluation; the evaluation is told each candidate's set and which candidates are new.
+
+Switches (keyword arguments of :func:`make`) where the paper's text and the authors' code
+(``evolutionary/neuroevolution.py``, ``evolutionary/functions.py``) differ; every default
+is the behaviour described above:
+
+- ``selection`` (``SELECTIONS``): ``shifted``, the rule above (cpgjax), or
+  ``proportional``, the authors' ``norm_fitness_of_generation`` and
+  ``roulette_wheel_selection``: ``p = f / sum(f)``, ``u ~ U(0, 1)``, the parent is the
+  first index whose cumulative sum of ``p`` exceeds ``u``, else index 0.  It inverts when
+  every ``f < 0`` (the worst is likeliest) and for mixed signs is whatever that loop
+  gives.  NaN (any non-finite fitness) is left out of the sum and the cumulative sums,
+  so it is never selected; the fallback is the first finite individual (index 0 when that
+  one is finite, as the authors'), index 0 when none is.  A zero sum gives IEEE infinities
+  or NaN, as the authors' NumPy floats would.
+- ``selection_values`` (``SELECTION_VALUES``): ``previous``, the one-call order above, or
+  ``fresh``, the authors' loop: each generation first re-evaluates the current population
+  (``pre_ask``/``pre_tell``, one physics call), selects parents on those fresh values,
+  then evaluates only the children (a second, dependent call), merges the parents' fresh
+  values with the children's, sorts and truncates.  The initial population needs no
+  evaluation of its own (no ``init_ask``): the first generation's re-evaluation
+  evaluates it, as new individuals.  Still ``pop_size + n_children`` episodes a
+  generation; its metrics are over all of them.  The state tracks which individuals were
+  ever evaluated (``evaluated``), which is the evaluation's ``fresh`` flag.
+- ``mutation_draw`` (``MUTATION_DRAWS``): ``distinct``, ``int(fraction * D)`` distinct
+  parameters (cpgjax), or ``replacement``, the authors' ``mutate``: ``int(fraction * D)``
+  indices drawn with replacement, each draw adding its own ``N(0, sigma^2)`` sample (a
+  repeated index gets the sum of its samples).
+- ``signal_tail``: None, the delayed kernels read the oscillator's own pre-history
+  (cpgjax); given (``signal_tail(ask) -> [N, H, 2]``, e.g.
+  ``functools.partial(cpgjax.evaluate.signal_tail, config)`` under
+  ``delay_line="carried"``), the authors' carried ``Delayline``: each individual keeps the
+  last ``H`` signal values of its latest episode in the state (``tails``) and its next
+  evaluation reads them (``Ask.history``); a new individual's line is zeros.
+
+(Whether the initial population's learned centres are clamped is ``init_theta``'s
+business: :func:`cpgjax.evaluate.init_theta`'s ``clamp``; children are always projected.)
 """
 
 from __future__ import annotations
@@ -33,38 +69,47 @@ import jax
 import jax.numpy as jnp
 
 from cpgjax.algorithms import Algorithm, Ask, Metrics, rank_key, summarise
+from cpgjax.fields import Checked, setting
 
 
 @dataclasses.dataclass(frozen=True)
-class EAConfig:
+class EAConfig(Checked):
     """Algorithm 1's settings; the paper's values are the defaults."""
 
-    pop_size: int = 10
-    n_children: int = 10
-    mutation_fraction: float = 0.1
-    mutation_sigma: float = 0.01
-
-    def __post_init__(self):
-        if self.pop_size < 1:
-            raise ValueError(f"pop_size={self.pop_size} is out of range; allowed: >= 1")
-        if self.n_children < 1:
-            raise ValueError(f"n_children={self.n_children} is out of range; allowed: >= 1")
-        if not 0 < self.mutation_fraction <= 1:
-            raise ValueError(
-                f"mutation_fraction={self.mutation_fraction} is out of range; allowed: (0, 1]"
-            )
-        if not self.mutation_sigma >= 0:
-            raise ValueError(f"mutation_sigma={self.mutation_sigma} is out of range; allowed: >= 0")
+    pop_size: int = setting(10, "population size (Algorithm 1: 10)", low=1, high=100_000)
+    n_children: int = setting(10, "children made each generation (10)", low=1, high=100_000)
+    mutation_fraction: float = setting(
+        0.1,
+        "fraction of the parameters a child mutates (the paper: 0.1)",
+        low=0.0,
+        high=1.0,
+        low_open=True,
+        aliases=("--mutation-fraction",),
+    )
+    mutation_sigma: float = setting(
+        0.01,
+        "std of the mutation noise (the paper: 0.01)",
+        low=0.0,
+        high=100.0,
+        aliases=("--mutation-sigma",),
+    )
 
     def n_mutated(self, dim: int) -> int:
         """How many parameters a child mutates: ``int(fraction * dim)``, at least 1."""
         return max(1, int(self.mutation_fraction * dim))
 
 
+SELECTIONS = ("shifted", "proportional")
+SELECTION_VALUES = ("previous", "fresh")
+MUTATION_DRAWS = ("distinct", "replacement")
+
+
 class EAState(NamedTuple):
-    population: jax.Array  # [pop_size, D], sorted best first
+    population: jax.Array  # [pop_size, D], sorted best first (by the latest sort)
     fitness: jax.Array  # [pop_size] each individual's latest evaluation
     sets: jax.Array | None = None  # [pop_size] int each individual's CPG set (n_sets > 0)
+    tails: jax.Array | None = None  # [pop_size, H, 2] carried delay lines (signal_tail)
+    evaluated: jax.Array | None = None  # [pop_size] bool ever evaluated (selection "fresh")
 
 
 def roulette_probabilities(f: jax.Array) -> jax.Array:
@@ -78,15 +123,32 @@ def roulette_probabilities(f: jax.Array) -> jax.Array:
     return w / jnp.sum(w)
 
 
-def roulette_select(key: jax.Array, f: jax.Array, n: int) -> jax.Array:
-    """Indices ``[n]`` of parents drawn with replacement by roulette wheel."""
+def proportional_index(f: jax.Array, u: jax.Array) -> jax.Array:
+    """The authors' roulette for ``u[n]`` in [0, 1): indices ``[n]`` (module docstring)."""
+    finite = jnp.isfinite(f)
+    fz = jnp.where(finite, f, 0.0)
+    cum = jnp.cumsum(jnp.where(finite, fz / jnp.sum(fz), 0.0))
+    hit = cum[None, :] > u[:, None]  # [n, P]
+    return jnp.where(jnp.any(hit, axis=1), jnp.argmax(hit, axis=1), jnp.argmax(finite))
+
+
+def roulette_select(key: jax.Array, f: jax.Array, n: int, rule: str = "shifted") -> jax.Array:
+    """Indices ``[n]`` of parents drawn with replacement by roulette wheel (``rule``)."""
+    if rule == "proportional":
+        return proportional_index(f, jax.random.uniform(key, (n,), f.dtype))
     return jax.random.choice(key, f.shape[0], (n,), replace=True, p=roulette_probabilities(f))
 
 
-def mutate(key: jax.Array, parents: jax.Array, n_mutated: int, sigma: float) -> jax.Array:
-    """Add ``N(0, sigma^2)`` to ``n_mutated`` distinct random entries of each row."""
+def mutate(
+    key: jax.Array, parents: jax.Array, n_mutated: int, sigma: float, draw: str = "distinct"
+) -> jax.Array:
+    """Add ``N(0, sigma^2)`` to ``n_mutated`` random entries of each row (``draw``: see top)."""
     k_pick, k_noise = jax.random.split(key)
     n, d = parents.shape
+    if draw == "replacement":
+        idx = jax.random.randint(k_pick, (n, n_mutated), 0, d)
+        noise = sigma * jax.random.normal(k_noise, (n, n_mutated), parents.dtype)
+        return parents.at[jnp.arange(n)[:, None], idx].add(noise)  # repeats add up
     ranks = jnp.argsort(jax.random.uniform(k_pick, (n, d)), axis=1).argsort(axis=1)
     mask = ranks < n_mutated
     return parents + jnp.where(mask, sigma * jax.random.normal(k_noise, (n, d)), 0.0)
@@ -103,46 +165,110 @@ def truncate(population: jax.Array, f: jax.Array, n: int) -> tuple[jax.Array, ja
     return population[order], f[order]
 
 
-def make(config: EAConfig, init_theta, project=lambda x: x, n_sets: int = 0) -> Algorithm:
+def _check(name: str, value: str, allowed: tuple[str, ...]) -> None:
+    if value not in allowed:
+        raise ValueError(f"{name}={value!r} is unknown; allowed: {', '.join(allowed)}")
+
+
+def make(
+    config: EAConfig,
+    init_theta,
+    project=lambda x: x,
+    n_sets: int = 0,
+    *,
+    selection: str = "shifted",
+    selection_values: str = "previous",
+    mutation_draw: str = "distinct",
+    signal_tail=None,
+) -> Algorithm:
     """Algorithm 1 over flat parameters.
 
     ``init_theta(key) -> [D]`` draws one random individual; ``project(theta[N, D])``
     maps parameters back into their allowed range after mutation.  ``n_sets > 0`` gives
-    each individual a CPG set of its own, drawn when it is created.
+    each individual a CPG set of its own, drawn when it is created.  ``selection``,
+    ``selection_values``, ``mutation_draw`` and ``signal_tail`` (``Ask -> [N, H, 2]``,
+    a carried delay line) are the switches of the module docstring.
     """
+    _check("selection", selection, SELECTIONS)
+    _check("selection_values", selection_values, SELECTION_VALUES)
+    _check("mutation_draw", mutation_draw, MUTATION_DRAWS)
     p, c = config.pop_size, config.n_children
+    fresh_values = selection_values == "fresh"
 
     def draw_sets(key, n):
         return jax.random.randint(jax.random.fold_in(key, 1), (n,), 0, n_sets) if n_sets else None
 
+    def tail(q: Ask):
+        return None if signal_tail is None else signal_tail(q)
+
     def init(key: jax.Array) -> EAState:
         k_pop, _ = jax.random.split(key)
         pop = jax.vmap(init_theta)(jax.random.split(k_pop, p))
-        return EAState(pop, jnp.full(p, jnp.nan, pop.dtype), draw_sets(k_pop, p))
+        state = EAState(pop, jnp.full(p, jnp.nan, pop.dtype), draw_sets(k_pop, p))
+        if signal_tail is not None:  # new individuals: empty (zero) delay lines
+            q = Ask(pop, key, None, state.sets, jnp.ones(p, bool))
+            shape = jax.eval_shape(signal_tail, q)
+            state = state._replace(tails=jnp.zeros(shape.shape, shape.dtype))
+        if fresh_values:
+            state = state._replace(evaluated=jnp.zeros(p, bool))
+        return state
 
     def init_ask(state: EAState, key: jax.Array) -> Ask:
         _, k_eval = jax.random.split(key)
-        return Ask(state.population, k_eval, None, state.sets, jnp.ones(p, bool))
+        return Ask(state.population, k_eval, None, state.sets, jnp.ones(p, bool), state.tails)
 
     def init_tell(state: EAState, q: Ask, f: jax.Array) -> EAState:
-        return state._replace(fitness=f)
+        return state._replace(fitness=f, tails=tail(q))
+
+    def pre_ask(state: EAState, key: jax.Array) -> Ask:
+        k_pre = jax.random.fold_in(key, 3)  # distinct from ask's split(key, 3)
+        return Ask(state.population, k_pre, None, state.sets, ~state.evaluated, state.tails)
+
+    def pre_tell(state: EAState, q: Ask, f: jax.Array) -> EAState:
+        return state._replace(fitness=f, tails=tail(q), evaluated=jnp.ones(p, bool))
 
     def ask(state: EAState, key: jax.Array) -> Ask:
         k_sel, k_mut, k_eval = jax.random.split(key, 3)
         d = state.population.shape[1]
-        idx = roulette_select(k_sel, state.fitness, c)
-        children = mutate(k_mut, state.population[idx], config.n_mutated(d), config.mutation_sigma)
+        idx = roulette_select(k_sel, state.fitness, c, selection)
+        children = mutate(
+            k_mut, state.population[idx], config.n_mutated(d), config.mutation_sigma, mutation_draw
+        )
         children = project(children)
-        sets = None if state.sets is None else jnp.concatenate([state.sets, draw_sets(k_sel, c)])
+        child_sets = draw_sets(k_sel, c)
+        if fresh_values:  # the parents were evaluated by pre_ask: only the children now
+            return Ask(children, k_eval, None, child_sets, jnp.ones(c, bool))
+        sets = None if state.sets is None else jnp.concatenate([state.sets, child_sets])
         fresh = jnp.arange(p + c) >= p
-        return Ask(jnp.concatenate([state.population, children]), k_eval, None, sets, fresh)
+        history = None
+        if state.tails is not None:
+            empty = jnp.zeros((c,) + state.tails.shape[1:], state.tails.dtype)
+            history = jnp.concatenate([state.tails, empty])
+        candidates = jnp.concatenate([state.population, children])
+        return Ask(candidates, k_eval, None, sets, fresh, history)
 
     def tell(state: EAState, q: Ask, f: jax.Array) -> tuple[EAState, Metrics]:
+        candidates, sets, tails = q.candidates, q.set_index, tail(q)
+        if fresh_values:  # merge the parents' fresh values with the children's
+            candidates = jnp.concatenate([state.population, candidates])
+            f = jnp.concatenate([state.fitness, f])
+            if sets is not None:
+                sets = jnp.concatenate([state.sets, sets])
+            if tails is not None:
+                tails = jnp.concatenate([state.tails, tails])
         order = survivors(f, p)
-        sets = None if q.set_index is None else q.set_index[order]
-        return EAState(q.candidates[order], f[order], sets), summarise(f)
+        new = EAState(
+            candidates[order],
+            f[order],
+            None if sets is None else sets[order],
+            None if tails is None else tails[order],
+            jnp.ones(p, bool) if fresh_values else None,
+        )
+        return new, summarise(f)
 
     def best(state: EAState) -> jax.Array:
         return state.population[0]
 
+    if fresh_values:
+        return Algorithm("ea", init, ask, tell, best, p + c, pre_ask=pre_ask, pre_tell=pre_tell)
     return Algorithm("ea", init, ask, tell, best, p + c, init_ask, init_tell)

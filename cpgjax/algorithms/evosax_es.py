@@ -9,7 +9,13 @@ search distribution (as PI^BB's is its ``theta``).
 
 Every strategy starts its mean at the network's random init (as the paper's methods do)
 and its search scale at PI^BB's ``sigma0`` (0.05), so the comparison differs only in the
-update rule; other settings are evosax's defaults (:class:`ESConfig`).
+update rule.  Each strategy has its own settings dataclass (:class:`ESConfig` and the
+subclasses below), one flag per field.  Where a setting is ours, not evosax's default, its
+help says so: OpenAI-ES's optimiser is Adam with step 0.05 (evosax: SGD, 1e-3) and PGPE's
+ClipUp step and maximum speed are 0.05 and 0.1 (evosax: 0.01 and 0.02), so that the mean
+moves on the scale of the search distribution each generation, as PI^BB's does; evosax's
+own values are one flag away (``--open-es-optimizer sgd --open-es-learning-rate 0.001``,
+``--pgpe-learning-rate 0.01 --pgpe-max-speed 0.02``).
 """
 
 from __future__ import annotations
@@ -21,26 +27,52 @@ import jax
 import jax.numpy as jnp
 
 from cpgjax.algorithms import Algorithm, Ask, Metrics, summarise
+from cpgjax.fields import Checked, setting
 
 
 @dataclasses.dataclass(frozen=True)
-class ESConfig:
-    """Settings shared by the evosax baselines."""
+class ESConfig(Checked):
+    """Settings every evosax baseline has (SNES, Sep-CMA-ES and CMA-ES have no others)."""
 
-    population: int = 20  # episodes per generation: Algorithm 1's budget (10 + 10 children)
-    sigma0: float = 0.05  # initial search scale (PI^BB's sigma0)
-    learning_rate: float = 0.05  # OpenAI-ES's Adam step and PGPE's ClipUp step
+    population: int = setting(
+        20,
+        "episodes per generation (20: Algorithm 1's budget, 10 + 10 children)",
+        low=2,
+        high=100_000,
+    )
+    sigma0: float = setting(
+        0.05, "initial search scale (PI^BB's sigma0)", low=0.0, high=100.0, low_open=True
+    )
 
-    def __post_init__(self):
-        if self.population < 2 or self.population % 2:
-            raise ValueError(
-                f"population={self.population} is out of range; allowed: even, >= 2 "
-                "(antithetic sampling)"
-            )
-        if not self.sigma0 > 0:
-            raise ValueError(f"sigma0={self.sigma0} is out of range; allowed: > 0")
-        if not self.learning_rate > 0:
-            raise ValueError(f"learning_rate={self.learning_rate} is out of range; allowed: > 0")
+
+@dataclasses.dataclass(frozen=True)
+class OpenESConfig(ESConfig):
+    """OpenAI-ES: antithetic sampling, a gradient step by an optax optimiser."""
+
+    population: int = setting(
+        20, "episodes per generation (even: antithetic pairs)", low=2, high=100_000, even=True
+    )
+    optimizer: str = setting(
+        "adam", "optimiser (ours: adam; evosax's: sgd)", choices=("adam", "sgd")
+    )
+    learning_rate: float = setting(
+        0.05, "optimiser step (ours: 0.05; evosax's: 0.001)", low=0.0, high=10.0, low_open=True
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class PGPEConfig(ESConfig):
+    """PGPE: antithetic sampling, ClipUp steps."""
+
+    population: int = setting(
+        20, "episodes per generation (even: antithetic pairs)", low=2, high=100_000, even=True
+    )
+    learning_rate: float = setting(
+        0.05, "ClipUp step (ours: 0.05; evosax's: 0.01)", low=0.0, high=10.0, low_open=True
+    )
+    max_speed: float = setting(
+        0.1, "ClipUp maximum speed (ours: 0.1; evosax's: 0.02)", low=0.0, high=10.0, low_open=True
+    )
 
 
 def _strategy(name: str, config: ESConfig, dim: int):
@@ -52,19 +84,14 @@ def _strategy(name: str, config: ESConfig, dim: int):
     solution = jnp.zeros(dim)
     p = config.population
     if name == "open_es":
+        opt = {"adam": optax.adam, "sgd": optax.sgd}[config.optimizer](config.learning_rate)
         es = ev.Open_ES(
-            p,
-            solution,
-            optimizer=optax.adam(config.learning_rate),
-            std_schedule=optax.constant_schedule(config.sigma0),
+            p, solution, optimizer=opt, std_schedule=optax.constant_schedule(config.sigma0)
         )
         return es, es.default_params
     if name == "pgpe":
-        es = ev.PGPE(
-            p,
-            solution,
-            optimizer=evo_opt.clipup(learning_rate=config.learning_rate, max_velocity=0.1),
-        )
+        clip = evo_opt.clipup(learning_rate=config.learning_rate, max_velocity=config.max_speed)
+        es = ev.PGPE(p, solution, optimizer=clip)
         return es, es.default_params.replace(std_init=config.sigma0)
     cls = {"snes": ev.SNES, "sep_cma_es": ev.Sep_CMA_ES, "cma_es": ev.CMA_ES}[name]
     es = cls(p, solution)

@@ -18,26 +18,22 @@ import jax
 import jax.numpy as jnp
 
 from cpgjax.algorithms import Algorithm, Ask, Metrics, summarise
+from cpgjax.fields import Checked, setting
 
 
 @dataclasses.dataclass(frozen=True)
-class PIBBConfig:
+class PIBBConfig(Checked):
     """PI^BB settings; the paper's values are the defaults."""
 
-    n_rollouts: int = 10
-    sigma0: float = 0.05
-    decay: float = 0.995
-    h: float = 10.0
-
-    def __post_init__(self):
-        if self.n_rollouts < 1:
-            raise ValueError(f"n_rollouts={self.n_rollouts} is out of range; allowed: >= 1")
-        if not self.sigma0 >= 0:
-            raise ValueError(f"sigma0={self.sigma0} is out of range; allowed: >= 0")
-        if not 0 < self.decay <= 1:
-            raise ValueError(f"decay={self.decay} is out of range; allowed: (0, 1]")
-        if not self.h >= 0:
-            raise ValueError(f"h={self.h} is out of range; allowed: >= 0")
+    n_rollouts: int = setting(10, "rollouts per epoch, K (10)", low=1, high=100_000)
+    sigma0: float = setting(0.05, "initial exploration std (0.05)", low=0.0, high=100.0)
+    decay: float = setting(0.995, "sigma decay per epoch (0.995)", low=0.0, high=1.0, low_open=True)
+    h: float = setting(
+        10.0,
+        "eliteness of the exponentiated weights (10); above 80 exp(h) overflows float32",
+        low=0.0,
+        high=80.0,
+    )
 
 
 class PIBBState(NamedTuple):

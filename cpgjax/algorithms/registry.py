@@ -1,10 +1,13 @@
 """The strategy registry: every optimiser that the trainer, CLI, replay and plots can name.
 
-A :class:`Strategy` says how to build an :class:`~cpgjax.algorithms.Algorithm` from a
-training configuration and the evaluation's functions (:class:`Build`), whether it learns
-the RBF centres where the experiment lets it, and how many episodes its ``init`` costs.
-Nothing outside this module names a strategy: adding one is its own module and one
-entry in :data:`STRATEGIES`.
+A :class:`Strategy` is a name, its own settings dataclass (a frozen
+:class:`~cpgjax.fields.Checked` one; its defaults are the strategy's defaults) and a
+constructor ``make(settings, build) -> Algorithm`` from those settings and the
+evaluation's functions (:class:`Build`).  Nothing outside this module and the strategy's
+own module names a strategy or its settings: adding one, with settings of its own, is its
+module and one :func:`register` call; the command line (one flag per setting,
+``--<name>-<field>``), ``config.json``, the checkpoint fingerprint, the summary and the
+report follow from the entry.
 
 The paper's two are ``ea`` (Algorithm 1) and ``pibb`` (PI^BB); evosax's evolution
 strategies (:mod:`cpgjax.algorithms.evosax_es`, the ``strategies`` extra) are baselines.
@@ -22,13 +25,14 @@ from cpgjax.algorithms import Algorithm, ea, evosax_es, pibb
 
 @dataclasses.dataclass(frozen=True)
 class Build:
-    """What a strategy is built from."""
+    """What a strategy is built from, besides its settings: the evaluation's functions."""
 
-    config: Any  # the cpgjax.trainer.TrainConfig (its strategy settings: .ea, .pibb, .es)
     init_theta: Callable  # key -> [D] random parameters (the network's init)
     project: Callable  # theta [N, D] -> theta clamped into range
     n_sets: int  # > 0: each individual keeps a CPG set of its own (the protocol)
     dim: int  # length of the flat parameter vector
+    protocol: Any = None  # the run's cpgjax.config.Protocol (the EA's switches)
+    signal_tail: Callable | None = None  # Ask -> [N, H, 2] (a carried delay line), or None
 
 
 @dataclasses.dataclass(frozen=True)
@@ -37,51 +41,68 @@ class Strategy:
 
     name: str
     label: str  # legend of the figures
-    learns_centres: bool  # learns the RBF centres where the experiment lets it
-    make: Callable[[Build], Algorithm]
-    init_evaluations: Callable[[Any], int] = lambda config: 0  # episodes ``init`` costs
+    settings: type  # its settings dataclass; ``settings()`` are its defaults
+    make: Callable[[Any, Build], Algorithm]  # (settings, build) -> the algorithm
+    learns_centres: bool = False  # learns the RBF centres where the experiment lets it
+    init_evaluations: Callable[[Any, Any], int] = lambda settings, protocol: 0
     requires: str | None = None  # a module it needs, from an extra
 
     def available(self) -> bool:
         """Whether its optional requirement imports."""
         return self.requires is None or importlib.util.find_spec(self.requires) is not None
 
-
-def _ea(b: Build) -> Algorithm:
-    return ea.make(b.config.ea, b.init_theta, project=b.project, n_sets=b.n_sets)
-
-
-def _pibb(b: Build) -> Algorithm:
-    return pibb.make(b.config.pibb, b.init_theta)
+    @property
+    def prefix(self) -> str:
+        """Its settings' command-line prefix: ``--<prefix>-<field>``."""
+        return self.name.replace("_", "-")
 
 
-def _evosax(name: str) -> Callable[[Build], Algorithm]:
-    def make(b: Build) -> Algorithm:
-        return evosax_es.make(name, b.config.es, b.init_theta, b.dim)
+def _ea(settings: ea.EAConfig, b: Build) -> Algorithm:
+    return ea.make(settings, b.init_theta, project=b.project, n_sets=b.n_sets)
+
+
+def _pibb(settings: pibb.PIBBConfig, b: Build) -> Algorithm:
+    return pibb.make(settings, b.init_theta)
+
+
+def _evosax(name: str) -> Callable[[Any, Build], Algorithm]:
+    def make(settings, b: Build) -> Algorithm:
+        return evosax_es.make(name, settings, b.init_theta, b.dim)
 
     return make
 
 
-_EVOSAX = {
-    "open_es": "OpenAI-ES (evosax)",
-    "snes": "SNES (evosax)",
-    "pgpe": "PGPE (evosax)",
-    "sep_cma_es": "Sep-CMA-ES (evosax)",
-    "cma_es": "CMA-ES (evosax)",
-}
+STRATEGIES: dict[str, Strategy] = {}
+"""Every strategy by name, in registration order."""
 
-STRATEGIES: dict[str, Strategy] = {
-    s.name: s
-    for s in (
-        Strategy("ea", "Evolutionary (Algorithm 1)", True, _ea, lambda c: c.ea.pop_size),
-        Strategy("pibb", "RL-PI$^{BB}$", False, _pibb),
-        *(
-            Strategy(name, label, False, _evosax(name), requires="evosax")
-            for name, label in _EVOSAX.items()
-        ),
-    )
-}
-"""Every strategy by name."""
+
+def register(strategy: Strategy) -> Strategy:
+    """Add ``strategy`` to the registry (ValueError if its name is taken); returns it."""
+    if strategy.name in STRATEGIES:
+        raise ValueError(f"a strategy named {strategy.name!r} is already registered")
+    if not (dataclasses.is_dataclass(strategy.settings) and isinstance(strategy.settings, type)):
+        raise ValueError(f"strategy {strategy.name!r}: settings must be a dataclass type")
+    STRATEGIES[strategy.name] = strategy
+    return strategy
+
+
+def unregister(name: str) -> None:
+    """Remove a registered strategy (tests register throwaway ones)."""
+    STRATEGIES.pop(name, None)
+
+
+register(
+    Strategy("ea", "Evolutionary (Algorithm 1)", ea.EAConfig, _ea, True, lambda s, p: s.pop_size)
+)
+register(Strategy("pibb", "RL-PI$^{BB}$", pibb.PIBBConfig, _pibb))
+for _name, _label, _settings in (
+    ("open_es", "OpenAI-ES (evosax)", evosax_es.OpenESConfig),
+    ("snes", "SNES (evosax)", evosax_es.ESConfig),
+    ("pgpe", "PGPE (evosax)", evosax_es.PGPEConfig),
+    ("sep_cma_es", "Sep-CMA-ES (evosax)", evosax_es.ESConfig),
+    ("cma_es", "CMA-ES (evosax)", evosax_es.ESConfig),
+):
+    register(Strategy(_name, _label, _settings, _evosax(_name), requires="evosax"))
 
 PAPER = ("ea", "pibb")
 """The paper's two methods (what ``--algorithm both`` trains)."""

@@ -32,6 +32,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import functools
+import importlib
 import logging
 from typing import NamedTuple
 
@@ -40,49 +41,58 @@ import jax.numpy as jnp
 import mujoco
 
 from cpgjax._checks import check_finite, check_shape
+from cpgjax.fields import Checked, setting
 
 log = logging.getLogger(__name__)
 
-BACKENDS = ("auto", "mujoco", "warp", "mjx")
 WARP_GRAPHS = ("step", "episode", "none")
 
 
 @dataclasses.dataclass(frozen=True)
-class MJXOptions:
+class MJXOptions(Checked):
     """``mjx`` speed settings.  ``unroll`` and ``while_linesearch`` keep the dynamics identical;
     ``iterations`` / ``ls_iterations`` below the model's change results slightly."""
 
-    unroll: int = 1  # unroll of the scan over environment steps
-    iterations: int | None = None  # solver iterations (None: the model's own)
-    ls_iterations: int | None = None  # line-search iterations (None: the model's own)
-    while_linesearch: bool = True  # line search as a while_loop (same results, fewer steps)
-
-    def __post_init__(self):
-        for name in ("unroll", "iterations", "ls_iterations"):
-            v = getattr(self, name)
-            if v is not None and v < 1:
-                raise ValueError(f"mjx {name}={v} is out of range; allowed: >= 1")
+    unroll: int = setting(
+        1, "mjx only: unroll of the scan over environment steps", low=1, high=1000
+    )
+    iterations: int | None = setting(
+        None,
+        "mjx only: cap on the constraint solver's iterations (the model's: 100)",
+        low=1,
+        high=10_000,
+    )
+    ls_iterations: int | None = setting(
+        None,
+        "mjx only: line-search iterations per solver iteration (the model's: 50); "
+        "fewer are much faster on a GPU and change results slightly (benchmarks/README.md)",
+        low=1,
+        high=10_000,
+    )
+    while_linesearch: bool = setting(
+        True, "mjx only: the line search as a while_loop (same results, fewer steps)"
+    )
 
 
 @dataclasses.dataclass(frozen=True)
-class WarpOptions:
+class WarpOptions(Checked):
     """How ``warp`` launches the episodes on a CUDA device (no effect on a CPU or on results)."""
 
-    graph: str = "step"  # "step": one CUDA graph per env step; "episode": one per episode
-
-    def __post_init__(self):
-        if self.graph not in WARP_GRAPHS:
-            raise ValueError(
-                f"warp graph={self.graph!r} is unknown; allowed: {', '.join(WARP_GRAPHS)}"
-            )
+    graph: str = setting(
+        "step",
+        "warp only: one CUDA graph per env step (step) or per episode (episode), or none; "
+        "results are the same",
+        choices=WARP_GRAPHS,
+        numbers=False,
+    )
 
 
 @dataclasses.dataclass(frozen=True)
-class EngineOptions:
+class EngineOptions(Checked):
     """Per-backend settings, part of an evaluation's configuration (no process-wide state)."""
 
-    mjx: MJXOptions = MJXOptions()
-    warp: WarpOptions = WarpOptions()
+    mjx: MJXOptions = setting(MJXOptions(), "MJX's settings")
+    warp: WarpOptions = setting(WarpOptions(), "MuJoCo Warp's settings")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -191,6 +201,38 @@ def captured_warnings():
         mujoco.set_mju_user_warning(old)
 
 
+@dataclasses.dataclass(frozen=True)
+class Engine:
+    """One physics backend: where it lives and how it runs."""
+
+    name: str
+    module: str  # the module with ``terms(actions, qpos0, qvel0, morph, options) -> Terms``
+    host_callback: bool  # one host call per batch (its runs use one device; no sharding)
+    what: str
+
+
+ENGINES: dict[str, Engine] = {
+    e.name: e
+    for e in (
+        Engine("mujoco", "cpgjax.physics.mujoco_c", True, "MuJoCo C on the host's cores"),
+        Engine("warp", "cpgjax.physics.warp", True, "MuJoCo Warp, GPU"),
+        Engine("mjx", "cpgjax.physics.mjx", False, "MJX's JAX implementation"),
+    )
+}
+"""The concrete backends by name; ``auto`` (:func:`resolve`) picks one of them once per run."""
+
+BACKENDS = ("auto", *ENGINES)
+
+
+def engine(name: str):
+    """The module of the concrete backend ``name`` (ValueError for an unknown or ``auto``)."""
+    if name not in ENGINES:
+        raise ValueError(
+            f"backend {name!r} is not a concrete backend; allowed: {', '.join(ENGINES)}"
+        )
+    return importlib.import_module(ENGINES[name].module)
+
+
 @functools.cache
 def _warp_importable() -> bool:
     try:
@@ -220,18 +262,27 @@ def choose_backend(platform: str | None = None, warp_importable=None) -> tuple[s
     return "mjx", f"a {platform} device: MJX's JAX implementation is the engine that runs there"
 
 
-def resolve_backend(backend: str) -> str:
-    """The concrete backend of a backend name (``auto``: :func:`choose_backend`)."""
+def resolve(backend: str) -> tuple[str, str]:
+    """``(concrete backend, reason)`` of a backend name; ``auto``: :func:`choose_backend`.
+
+    A run calls this once, when its configuration is built; everything below takes the
+    concrete name.
+    """
     if backend not in BACKENDS:
         raise ValueError(f"unknown backend {backend!r}; allowed: {', '.join(BACKENDS)}")
     if backend == "auto":
-        return choose_backend()[0]
+        return choose_backend()
     if backend == "warp" and not _warp_importable():
         raise ValueError(
             "backend 'warp' needs the warp-lang package (pip install 'cpgjax[cuda]'); "
             "allowed without it: auto, mujoco, mjx"
         )
-    return backend
+    return backend, "asked for"
+
+
+def resolve_backend(backend: str) -> str:
+    """The concrete backend of a backend name (see :func:`resolve`)."""
+    return resolve(backend)[0]
 
 
 def reset_state(key: jax.Array, morph: Morphology) -> tuple[jax.Array, jax.Array]:
@@ -287,7 +338,7 @@ def episode_terms(
     qvel0: jax.Array,
     *,
     morph: Morphology,
-    backend: str = "auto",
+    backend: str = "mujoco",
     options: EngineOptions = EngineOptions(),
 ) -> Terms:
     """The :class:`Terms` of open-loop episodes ``actions [B, T, nu]`` from ``(qpos0, qvel0)``.
@@ -302,14 +353,7 @@ def episode_terms(
     check_finite("actions", actions)
     check_finite("qpos0", qpos0)
     check_finite("qvel0", qvel0)
-    name = resolve_backend(backend)
-    if name == "mujoco":
-        from cpgjax.physics import mujoco_c as impl
-    elif name == "warp":
-        from cpgjax.physics import warp as impl
-    else:
-        from cpgjax.physics import mjx as impl
-    return impl.terms(actions, qpos0, qvel0, morph, options)
+    return engine(backend).terms(actions, qpos0, qvel0, morph, options)
 
 
 def episode_outcome(
@@ -318,7 +362,7 @@ def episode_outcome(
     qvel0: jax.Array,
     *,
     morph: Morphology,
-    backend: str = "auto",
+    backend: str = "mujoco",
     options: EngineOptions = EngineOptions(),
 ) -> tuple[jax.Array, Terms]:
     """``(return [B], Terms)`` of open-loop episodes ``[B, T, nu]`` (see :func:`episode_terms`)."""
@@ -332,7 +376,7 @@ def episode_return(
     qvel0: jax.Array,
     *,
     morph: Morphology,
-    backend: str = "auto",
+    backend: str = "mujoco",
     options: EngineOptions = EngineOptions(),
 ) -> jax.Array:
     """Sum over T steps of the reward from ``(qpos0, qvel0)``: ``[B, T, nu] -> [B]``.

@@ -20,7 +20,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
-from cpgjax.physics import Morphology, Terms
+from cpgjax.physics import EngineOptions, Morphology, Terms
 
 CHUNK = 512
 """Rollouts per call of the C engine at most (bounds the per-step state buffer it fills)."""
@@ -180,11 +180,14 @@ def _host_terms(morph: Morphology, dtype, actions, qpos0, qvel0):
     return tuple(x.reshape(lead).astype(dtype) for x in out)
 
 
-def terms(actions, qpos0, qvel0, morph: Morphology, options=None) -> Terms:
+def terms(
+    actions, qpos0, qvel0, morph: Morphology, options: EngineOptions = EngineOptions()
+) -> Terms:
     """The :class:`~cpgjax.physics.Terms` of a batch of episodes, from traced code.
 
     They are computed on the host in float64, so the result depends only on the inputs,
-    not on how XLA fused or sharded the program around the call.  (No options.)
+    not on how XLA fused or sharded the program around the call.  (The C engine has no
+    options of its own.)
     """
     dtype = jnp.result_type(float)
     out = (jax.ShapeDtypeStruct(actions.shape[:-2], dtype),) * 5

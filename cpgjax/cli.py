@@ -1,0 +1,302 @@
+"""The command line of ``python -m cpgjax.run``, generated from the configuration tree.
+
+Every setting of :mod:`cpgjax.config`'s tree is a flag, made from its field here (name,
+type, choices, help and default all come from the field; nothing is written twice):
+
+- a member's settings: ``--generations``, ``--steps``, ``--morphology``, ``--cpg-sets``,
+  ``--noise-sigma``, ``--learn-centres``, ``--backend`` (plus ``auto``);
+- the protocol's switches (``--noise``, ``--noise-start``, ...; ``--protocol NAME`` sets
+  them all to a named reading first);
+- the network's (``--network-*``) and the engines' (``--mjx-*``, ``--warp-graph``);
+- every registered strategy's own settings (``--<strategy>-<field>``);
+- the run's seeds and its :class:`~cpgjax.config.Execution` (``--chunk``, ...).
+
+:func:`build` turns the parsed flags into a :class:`~cpgjax.config.RunConfig` (a new run,
+or a saved one with the flags given on top), resolving the backend once; a value that
+breaks a field's rule is a :class:`UsageError` naming the flag.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import typing
+from typing import Any
+
+from cpgjax import config as config_lib
+from cpgjax import fields, physics, rbfn
+from cpgjax.algorithms import registry
+from cpgjax.fields import ConfigError
+
+
+class UsageError(Exception):
+    """Bad command-line input: one line, exit code 2."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Option:
+    """One generated flag: which field of which node of the tree it sets."""
+
+    flag: str  # "--ea-pop-size"
+    dest: str  # argparse's name for it
+    node: str  # "run", "member", "protocol", "network", "mjx", "warp", "execution", or a strategy
+    field: dataclasses.Field
+    hint: Any
+    aliases: tuple[str, ...] = ()
+
+
+MEMBER_FIELDS = (
+    "generations",
+    "steps",
+    "body",
+    "cpg_sets",
+    "noise_sigma",
+    "learn_centres",
+    "backend",
+)
+NODES: dict[str, type] = {
+    "run": config_lib.RunConfig,
+    "member": config_lib.TrainConfig,
+    "protocol": config_lib.Protocol,
+    "network": rbfn.Network,
+    "mjx": physics.MJXOptions,
+    "warp": physics.WarpOptions,
+    "execution": config_lib.Execution,
+}
+PREFIX = {"network": "network", "mjx": "mjx", "warp": "warp"}
+NOT_FLAGS = {"run": {"name", "members", "backend_reason", "format", "legacy_fingerprint"}}
+
+
+def options() -> list[Option]:
+    """Every generated flag, from the tree and the strategy registry as they are now."""
+    out = []
+    nodes = dict(NODES)
+    for name, s in registry.STRATEGIES.items():
+        nodes[name] = s.settings
+    for node, cls in nodes.items():
+        hints = fields.hints(cls)
+        for f in dataclasses.fields(cls):
+            if node == "member" and f.name not in MEMBER_FIELDS:
+                continue
+            if f.name in NOT_FLAGS.get(node, ()):
+                continue
+            m = fields.meta(f)
+            prefix = (
+                registry.STRATEGIES[node].prefix
+                if node in registry.STRATEGIES
+                else PREFIX.get(node)
+            )
+            base = m.get("flag") or f.name
+            flag = "--" + (f"{prefix}-" if prefix else "") + base.replace("_", "-")
+            dest = flag[2:].replace("-", "_")
+            out.append(Option(flag, dest, node, f, hints[f.name], tuple(m.get("aliases", ()))))
+    return out
+
+
+def _default_text(o: Option) -> str:
+    if o.node == "member" and o.field.name != "backend":
+        return "the experiment's"
+    if o.field.name == "seeds" and o.node == "run":
+        return "2 on the mujoco backend, 10 on warp and mjx"
+    if o.field.name == "devices":
+        return "all on mjx, 1 otherwise"
+    if o.node == "member":
+        return "auto"
+    d = o.field.default
+    if d is None:
+        return "the model's" if o.node == "mjx" else "none"
+    if isinstance(d, tuple):
+        return ",".join(map(str, d))
+    return str(d).lower() if isinstance(d, bool) else str(d)
+
+
+def _parser_type(hint):
+    inner = typing.get_args(hint)[0] if type(None) in typing.get_args(hint) else hint
+    if typing.get_origin(inner) is tuple:
+        return lambda s: tuple(x.strip() for x in s.split(",") if x.strip())
+    return {int: int, float: float, str: str}.get(inner, str)
+
+
+def add_options(p: argparse.ArgumentParser) -> None:
+    """Add every generated flag to ``p``, grouped by node."""
+    titles = {
+        "member": ("training", "what determines the numbers, besides the protocol"),
+        "protocol": (
+            "protocol",
+            "where the paper's text and its authors' code differ (README: Protocol); the "
+            "defaults are the paper's reading",
+        ),
+        "network": ("network", None),
+        "mjx": ("engines", "the physics backends' own settings"),
+        "execution": ("execution", "how the run is carried out (never changes its numbers)"),
+    }
+    groups: dict[str, Any] = {}
+    for o in options():
+        title = titles.get(
+            o.node,
+            ("strategy settings", "each strategy's own settings")
+            if o.node in registry.STRATEGIES
+            else ("run", None),
+        )
+        if o.node == "warp":
+            title = titles["mjx"]
+        if title[0] not in groups:
+            groups[title[0]] = p.add_argument_group(title[0], title[1])
+            if title[0] == "protocol":
+                groups[title[0]].add_argument(
+                    "--protocol",
+                    choices=list(config_lib.PROTOCOLS),
+                    default=None,
+                    help="a named reading: paper (default) or authors-code (every switch below "
+                    "as the authors' code); the switches given as flags override it",
+                )
+        m = fields.meta(o.field)
+        kw: dict[str, Any] = dict(
+            dest=o.dest, default=None, help=f"{m.get('help', '')} (default: {_default_text(o)})"
+        )
+        inner = typing.get_args(o.hint)[0] if type(None) in typing.get_args(o.hint) else o.hint
+        if inner is bool:
+            kw["action"] = argparse.BooleanOptionalAction
+        else:
+            kw["type"] = _parser_type(o.hint)
+            choices = m.get("choices")
+            if o.node == "member" and o.field.name == "backend":
+                choices = physics.BACKENDS
+            if choices and typing.get_origin(inner) is not tuple:
+                kw["choices"] = list(choices)
+            elif typing.get_origin(inner) is tuple:
+                kw["metavar"] = "A,B"
+            else:
+                kw["metavar"] = "N" if inner is int else "X"
+        groups[title[0]].add_argument(o.flag, *o.aliases, **kw)
+
+
+def given(args: argparse.Namespace) -> dict[Option, Any]:
+    """The generated flags the user gave, with their values."""
+    return {o: getattr(args, o.dest) for o in options() if getattr(args, o.dest, None) is not None}
+
+
+def algorithms(value: str) -> list[str]:
+    """``--algorithm``: comma-separated registered names, or ``both`` (the paper's two)."""
+    out: list[str] = []
+    for n in [x.strip() for x in value.split(",") if x.strip()] or [value]:
+        for name in registry.PAPER if n == "both" else [n]:
+            try:
+                registry.get(name)
+            except ValueError as e:
+                raise UsageError(f"--algorithm: {e}") from None
+            if name not in out:
+                out.append(name)
+    return out
+
+
+def _rename(e: ConfigError, flags: dict[str, str]) -> UsageError:
+    """The error under the flag the user typed (or the field's own name)."""
+    name = e.name.split(".")[-1].split(": ")[-1]
+    return UsageError(str(e.renamed(flags.get(name, e.name))))
+
+
+def _replace(obj, node: str, values: dict[Option, Any]):
+    """``obj`` with the given flags of ``node`` applied (a UsageError naming a bad flag)."""
+    mine = {o.field.name: v for o, v in values.items() if o.node == node}
+    if not mine:
+        return obj
+    try:
+        return dataclasses.replace(obj, **mine)
+    except ConfigError as e:
+        raise _rename(e, {o.field.name: o.flag for o in values if o.node == node}) from None
+
+
+def _member(m: config_lib.TrainConfig, values: dict[Option, Any], preset) -> config_lib.TrainConfig:
+    protocol = preset if preset is not None else m.protocol
+    engine = m.engine
+    engine = dataclasses.replace(
+        engine, mjx=_replace(engine.mjx, "mjx", values), warp=_replace(engine.warp, "warp", values)
+    )
+    member_values = {
+        o: v for o, v in values.items() if o.node == "member" and o.field.name != "backend"
+    }
+    m = dataclasses.replace(
+        m,
+        protocol=_replace(protocol, "protocol", values),
+        network=_replace(m.network, "network", values),
+        engine=engine,
+        settings=_replace(m.settings, m.strategy, values),
+    )
+    return _replace(m, "member", member_values)
+
+
+def build(
+    experiment: str,
+    algorithm: str | None,
+    values: dict[Option, Any],
+    protocol_name: str | None,
+    saved: config_lib.RunConfig | None = None,
+) -> config_lib.RunConfig:
+    """The run the flags ask for: a new one, or ``saved`` with the given flags on top."""
+    from cpgjax import experiments
+
+    preset = config_lib.PROTOCOLS[protocol_name] if protocol_name else None
+    backend_flag = next(
+        (v for o, v in values.items() if o.node == "member" and o.field.name == "backend"), None
+    )
+    if saved is None:
+        try:
+            backend, reason = physics.resolve(backend_flag or "auto")
+        except ValueError as e:
+            raise UsageError(f"--backend: {e}") from None
+        if backend_flag and backend_flag != "auto":
+            reason = "asked for (--backend)"
+        names = list(experiments.PAPER) if experiment == "all" else [experiment]
+        base = [
+            experiments.get(n).config(a, backend=backend)
+            for n in names
+            for a in algorithms(algorithm or "both")
+        ]
+        run = config_lib.RunConfig(
+            name=experiment,
+            members=tuple(base),
+            backend_reason=reason,
+            seeds=config_lib.default_seeds(backend),
+        )
+    else:
+        run = saved
+        if backend_flag and backend_flag not in ("auto", saved.backend):
+            raise UsageError(
+                f"--backend {backend_flag}: this run was made on the {saved.backend} backend, "
+                "and a run never resumes on another backend; allowed: --backend "
+                f"{saved.backend}"
+            )
+        if algorithm and algorithms(algorithm) != saved.strategies:
+            raise UsageError(
+                f"--algorithm {algorithm}: this run trains {','.join(saved.strategies)}; a "
+                "resumed run keeps its strategies"
+            )
+    trained = {m.strategy for m in run.members}
+    for o in values:
+        if o.node in registry.STRATEGIES and o.node not in trained:
+            raise UsageError(
+                f"{o.flag} sets a setting of {o.node}, which this run does not train "
+                f"(it trains {', '.join(sorted(trained))})"
+            )
+    _check_engine_flags(values, run.backend)
+    members = tuple(_member(m, values, preset) for m in run.members)
+    run = dataclasses.replace(run, members=members)
+    run = _replace(run, "run", values)
+    return dataclasses.replace(run, execution=_replace(run.execution, "execution", values))
+
+
+def _check_engine_flags(values: dict[Option, Any], backend: str) -> None:
+    for o in values:
+        if o.node in ("mjx", "warp") and o.node != backend:
+            raise UsageError(
+                f"{o.flag} applies to the {o.node} backend only; the backend is {backend}"
+            )
+
+
+def flag_of(node: str, name: str) -> str:
+    """The flag of a field (for messages)."""
+    for o in options():
+        if o.node == node and o.field.name == name:
+            return o.flag
+    return name

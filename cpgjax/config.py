@@ -1,0 +1,545 @@
+"""A run as one typed value: what determines its numbers, and how it is run.
+
+The tree (every node a frozen :class:`~cpgjax.fields.Checked` dataclass, validated once
+when built):
+
+- :class:`RunConfig`: a run folder's configuration, written as ``config.json``: its
+  members (one :class:`TrainConfig` per strategy and experiment trained together), the
+  seeds, why the backend was chosen, and its :class:`Execution`;
+- :class:`TrainConfig`: everything that determines one member's numbers: the experiment
+  it belongs to (a label), the strategy and that strategy's own settings dataclass
+  (:mod:`cpgjax.algorithms.registry`), the body, the CPG sets and noise, the
+  :class:`Protocol` reading, the network, generations, episode length, the concrete
+  backend (resolved once per run) and its engine options;
+- :class:`Protocol`: where the paper's text and its authors' code differ, one switch each;
+- :class:`Execution`: how a run is carried out (chunk, checkpoints, final evaluation,
+  curves, devices), which never changes its numbers.
+
+The checkpoint fingerprint is a digest of the part that determines the numbers
+(:func:`fingerprint`); ``config.json`` is :func:`to_json`.  Both carry the format
+version :data:`FORMAT`; run folders of the first format (flat ``config.json``, no
+version) are read by :func:`migrate_v1`, and their checkpoints verified against
+:func:`v1_fingerprint`, so every earlier run resumes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from typing import Any
+
+from cpgjax import cpg, evaluate, fields, morphologies, physics, rbfn
+from cpgjax.algorithms import registry
+from cpgjax.fields import Checked, ConfigError, setting
+
+FORMAT = 2
+"""The version of ``config.json`` and of the checkpoint fingerprint."""
+
+SEED_LIMIT = 2**64
+"""Seeds are integers in ``[0, 2**64)``; each maps to its own key."""
+
+MAX_GENERATIONS = 1_000_000
+MAX_STEPS = 1_000_000
+NOISE_STARTS = ("window", "episode")
+CPG_ASSIGNMENTS = ("evaluation", "individual")
+DELAY_LINES = ("history", "carried")
+
+
+@dataclasses.dataclass(frozen=True)
+class Protocol(Checked):
+    """How an experiment is read where the paper's text and the authors' code differ.
+
+    Every default is the paper's text (or, where the paper is silent, cpgjax's choice);
+    :data:`PROTOCOLS` ``["authors-code"]`` sets every switch to the authors' code.  Each
+    switch's help says which reading is which.
+    """
+
+    noise: str = setting(
+        "signal",
+        "signal: noise on the CPG signal only (the paper); state: in the oscillator, fed "
+        "back (the authors' code)",
+        choices=cpg.NOISE_PLACEMENTS,
+    )
+    noise_start: str = setting(
+        "window",
+        "window: noise from the start of the delayed kernels' window, max_delay steps "
+        "before the episode (cpgjax); episode: from the episode's first output (the authors)",
+        choices=NOISE_STARTS,
+    )
+    cpg_assignment: str = setting(
+        "evaluation",
+        "alternating tests: a CPG set per evaluation (the paper), or per EA individual, "
+        "kept by survivors (the authors)",
+        choices=CPG_ASSIGNMENTS,
+    )
+    start_phase: str = setting(
+        "random",
+        "a new individual's first episode: random phase (cpgjax), or fixed at the a1 "
+        "maximum (the authors)",
+        choices=evaluate.START_PHASES,
+    )
+    selection: str = setting(
+        "shifted",
+        "EA roulette: shifted, p ~ f - min f (cpgjax; defined for any fitness), or "
+        "proportional, p = f / sum f (the authors; inverts when all f < 0)",
+        choices=("shifted", "proportional"),
+    )
+    selection_values: str = setting(
+        "previous",
+        "EA selection reads each parent's previous evaluation, one physics call a "
+        "generation (cpgjax), or a fresh re-evaluation before the children are made, two "
+        "calls (the authors)",
+        choices=("previous", "fresh"),
+    )
+    initial_clamp: bool = setting(
+        True,
+        "the initial population's learned centres are clamped to the signal's range "
+        "(cpgjax), or only the children's (the authors)",
+    )
+    delay_line: str = setting(
+        "history",
+        "delayed kernels at an episode's start read the oscillator's own pre-history "
+        "(cpgjax), or a carried delay line: zeros for a new individual, a survivor's last "
+        "values (the authors)",
+        choices=DELAY_LINES,
+    )
+    mutation_draw: str = setting(
+        "distinct",
+        "EA mutation: int(fraction * D) distinct parameters (cpgjax), or int(fraction * D) "
+        "draws with replacement (the authors)",
+        choices=("distinct", "replacement"),
+    )
+
+    def describe(self) -> str:
+        """The switches that differ from the paper's reading, or ``paper``."""
+        base = Protocol()
+        diff = [
+            f"{f.name} {getattr(self, f.name)}"
+            for f in dataclasses.fields(self)
+            if getattr(self, f.name) != getattr(base, f.name)
+        ]
+        return ", ".join(diff) if diff else "the paper's reading"
+
+
+PROTOCOLS: dict[str, Protocol] = {
+    "paper": Protocol(),
+    "authors-code": Protocol(
+        noise="state",
+        noise_start="episode",
+        cpg_assignment="individual",
+        start_phase="fixed",
+        selection="proportional",
+        selection_values="fresh",
+        initial_clamp=False,
+        delay_line="carried",
+        mutation_draw="replacement",
+    ),
+}
+"""The named readings: the paper's text, and everything as the authors' code does it."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainConfig(Checked):
+    """Everything that determines one member's numbers (its seeds aside).
+
+    Build one from an experiment: ``experiments.get("nominal").config("ea", steps=100)``.
+    """
+
+    experiment: str = setting("alternating_noisy", "the test this member belongs to (a label)")
+    strategy: str = setting("ea", "the optimiser (cpgjax.algorithms.registry)")
+    settings: Any = None  # the strategy's own settings dataclass (None: its defaults)
+    body: str = setting(
+        "half_cheetah",
+        "the body to train",
+        flag="morphology",
+        choices=tuple(morphologies.MORPHOLOGIES),
+    )
+    cpg_sets: tuple[str, ...] = setting(
+        ("nominal",),
+        "CPG parameter sets an evaluation draws from",
+        choices=None,
+    )
+    noise_sigma: float = setting(0.0, "std of the CPG noise", low=0.0, high=10.0)
+    learn_centres: bool = setting(
+        True, "the strategy learns the RBF centres; applies to every member"
+    )
+    protocol: Protocol = setting(Protocol(), "the protocol reading")
+    network: rbfn.Network = setting(rbfn.Network(), "the network's settings")
+    generations: int = setting(
+        500,
+        "generations (EA) or epochs (PI^BB); the paper's: 500",
+        low=1,
+        high=MAX_GENERATIONS,
+    )
+    steps: int = setting(
+        1000,
+        "episode length in env steps; the paper's: 1000",
+        low=1,
+        high=MAX_STEPS,
+    )
+    backend: str = setting("mujoco", "the concrete physics backend", choices=tuple(physics.ENGINES))
+    engine: physics.EngineOptions = setting(physics.EngineOptions(), "the engines' settings")
+
+    def check(self):
+        entry = registry.get(self.strategy)
+        if self.settings is None:
+            object.__setattr__(self, "settings", entry.settings())
+        if not isinstance(self.settings, entry.settings):
+            raise ConfigError(
+                "settings",
+                type(self.settings).__name__,
+                entry.settings.__name__,
+                "of the wrong type",
+            )
+        cpg.set_table(self.cpg_sets)  # validates the names
+
+    @property
+    def label(self) -> str:
+        return f"{self.experiment}/{self.strategy}"
+
+    @property
+    def morph(self) -> physics.Morphology:
+        return morphologies.get(self.body)
+
+    @property
+    def eval_config(self) -> evaluate.EvalConfig:
+        """The evaluation this member trains on."""
+        morph = self.morph
+        net = rbfn.RBFNConfig(
+            **fields.to_dict(self.network),
+            n_outputs=morph.sizes[2],
+            learn_centres=self.learn_centres,
+            delayed_outputs=morph.delayed_outputs,
+        )
+        p = self.protocol
+        return evaluate.EvalConfig(
+            steps=self.steps,
+            cpg_sets=self.cpg_sets,
+            noise_sigma=self.noise_sigma,
+            network=net,
+            backend=self.backend,
+            morph=morph,
+            noise_placement=p.noise,
+            start_phase=p.start_phase,
+            engine=self.engine,
+            **_protocol_eval(p),
+        )
+
+
+def _protocol_eval(p: Protocol) -> dict:
+    """The protocol's switches that the evaluation reads (where it has them)."""
+    names = {f.name for f in dataclasses.fields(evaluate.EvalConfig)}
+    return {k: getattr(p, k) for k in ("noise_start", "delay_line") if k in names}
+
+
+@dataclasses.dataclass(frozen=True)
+class Execution(Checked):
+    """How a run is carried out; nothing here changes its numbers."""
+
+    chunk: int = setting(
+        10, "generations per compiled call between progress updates", low=1, high=MAX_GENERATIONS
+    )
+    checkpoint_every: int = setting(
+        5, "write a checkpoint every N chunks", low=1, high=MAX_GENERATIONS
+    )
+    eval_episodes: int = setting(
+        5,
+        "episodes per policy, CPG set and noise level in the final evaluation",
+        low=1,
+        high=100_000,
+    )
+    window: int = setting(20, "rolling-mean window of the curves", low=1, high=MAX_GENERATIONS)
+    devices: int | None = setting(
+        None,
+        "local devices to shard the seeds over",
+        low=1,
+        high=65_536,
+    )
+    tensorboard: bool = setting(
+        False, "also write TensorBoard scalars into OUT/tensorboard (the tensorboard extra)"
+    )
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig(Checked):
+    """A run folder's configuration: its members trained together, seeds and execution."""
+
+    name: str = setting("alternating_noisy", "the run's name (an experiment, all, or a study's)")
+    members: tuple[TrainConfig, ...] = ()
+    seed: int = setting(0, "first seed; seeds are S..S+N-1", low=0, high=SEED_LIMIT - 1)
+    seeds: int = setting(
+        2,
+        "number of seeds trained together",
+        low=1,
+        high=1_000_000,
+    )
+    backend_reason: str = ""
+    execution: Execution = setting(Execution(), "how the run is carried out")
+    format: int = FORMAT
+    legacy_fingerprint: Any = None  # a migrated run's first-format fingerprint (its checkpoints)
+
+    def check(self):
+        if not self.members:
+            raise ConfigError("members", [], "at least one member")
+        if self.seed + self.seeds > SEED_LIMIT:
+            raise ConfigError("seed", self.seed, f"seed + seeds <= 2**64 (seeds is {self.seeds})")
+        backends = {m.backend for m in self.members}
+        if len(backends) > 1:
+            raise ConfigError("backend", sorted(backends), "one backend for every member")
+
+    @property
+    def seed_list(self) -> list[int]:
+        return list(range(self.seed, self.seed + self.seeds))
+
+    @property
+    def backend(self) -> str:
+        return self.members[0].backend
+
+    @property
+    def experiments(self) -> list[str]:
+        """The experiments of the members, in order, each once."""
+        return list(dict.fromkeys(m.experiment for m in self.members))
+
+    @property
+    def strategies(self) -> list[str]:
+        return list(dict.fromkeys(m.strategy for m in self.members))
+
+
+def default_seeds(backend: str) -> int:
+    """Seeds when none are asked for: 2 on the C engine (a 2-core machine's 10 minutes), 10
+    on a GPU engine."""
+    return 2 if backend == "mujoco" else 10
+
+
+# -- serialization -------------------------------------------------------------------------
+
+
+def member_dict(m: TrainConfig) -> dict:
+    """A member as data; its settings under the strategy's name."""
+    return fields.to_dict(m)
+
+
+def to_json(run: RunConfig) -> dict:
+    """``config.json``: the tree serialized, with its format version."""
+    d = fields.to_dict(run)
+    if d["legacy_fingerprint"] is None:
+        d.pop("legacy_fingerprint")
+    return d
+
+
+def _decode_settings(value, data, path):
+    name = data.get("strategy")
+    try:
+        cls = registry.get(name).settings
+    except ValueError as e:
+        raise ConfigError(
+            path.rsplit(".", 1)[0] + ".strategy", name, str(e).split("allowed: ")[-1], "unknown"
+        ) from None
+    return fields.from_dict(cls, value, prefix=path + ".")
+
+
+def member_from_dict(d: Any, prefix: str = "") -> TrainConfig:
+    """A member from :func:`member_dict`'s data (strict: ConfigError naming the key)."""
+    return fields.from_dict(TrainConfig, d, prefix, decode={"settings": _decode_settings})
+
+
+def from_json(d: Any, where: str = "config.json") -> RunConfig:
+    """A :class:`RunConfig` from ``config.json``'s data, of any format (strict)."""
+    if not isinstance(d, dict):
+        raise ConfigError(where, type(d).__name__, "a JSON object", "of the wrong type")
+    if "format" not in d:
+        raise ConfigError(
+            f"{where}: format", None, "a run folder's config (see migrate_v1)", "missing"
+        )
+    if d["format"] != FORMAT:
+        raise ConfigError(f"{where}: format", d["format"], str(FORMAT), "unknown")
+
+    def members(value, data, path):
+        if not isinstance(value, list):
+            raise ConfigError(path, value, "a list", "of the wrong type")
+        return tuple(member_from_dict(m, f"{path}[{i}].") for i, m in enumerate(value))
+
+    return fields.from_dict(RunConfig, d, f"{where}: ", decode={"members": members})
+
+
+def numbers(m: TrainConfig) -> dict:
+    """The part of a member that determines its numbers (generations aside: they may grow).
+
+    Engine options count only for the member's own backend, and settings marked
+    ``numbers=False`` (warp's launch mode) not at all.
+    """
+
+    def keep(obj):
+        out = {}
+        for f in dataclasses.fields(obj):
+            if not fields.meta(f).get("numbers", True):
+                continue
+            v = getattr(obj, f.name)
+            out[f.name] = (
+                keep(v)
+                if dataclasses.is_dataclass(v)
+                else fields.to_dict(v)
+                if isinstance(v, tuple)
+                else v
+            )
+        return out
+
+    d = keep(m)
+    d.pop("generations")
+    engine = d.pop("engine")
+    if m.backend in engine and engine[m.backend]:
+        d["engine"] = {m.backend: engine[m.backend]}
+    return d
+
+
+def fingerprint_of(members, seeds) -> dict:
+    """What a checkpoint must match to be resumed: the numbers of every member and the
+    seeds, with their digest."""
+    body = {"members": [numbers(m) for m in members], "seeds": [int(s) for s in seeds]}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"))
+    return {"format": FORMAT, "digest": hashlib.sha256(text.encode()).hexdigest(), **body}
+
+
+def fingerprint(run: RunConfig) -> dict:
+    """:func:`fingerprint_of` a run's members and seeds."""
+    return fingerprint_of(run.members, run.seed_list)
+
+
+def difference(a: Any, b: Any, path: str = "") -> str | None:
+    """The first path where two JSON values differ, with both values (None if equal)."""
+    if isinstance(a, dict) and isinstance(b, dict):
+        for k in list(a) + [k for k in b if k not in a]:
+            if k == "digest":
+                continue
+            d = difference(a.get(k), b.get(k), f"{path}.{k}" if path else k)
+            if d:
+                return d
+        return None
+    if isinstance(a, list) and isinstance(b, list) and len(a) == len(b):
+        for i, (x, y) in enumerate(zip(a, b, strict=True)):
+            d = difference(x, y, f"{path}[{i}]")
+            if d:
+                return d
+        return None
+    return None if a == b else f"{path}: {json.dumps(a)} there, {json.dumps(b)} here"
+
+
+# -- the first format (before the configuration tree) -------------------------------------
+
+V1_KEYS = (
+    "algorithm", "generations", "steps", "backend", "seed", "seeds", "chunk",
+    "checkpoint_every", "eval_episodes", "window", "mjx_iterations", "mjx_ls_iterations",
+    "warp_graph", "morphology", "protocol", "noise", "cpg_assignment", "start_phase",
+    "ea_pop_size", "ea_n_children", "ea_mutation_fraction", "ea_mutation_sigma",
+    "pibb_n_rollouts", "pibb_sigma0", "pibb_decay", "pibb_h", "es_population", "es_sigma0",
+    "es_learning_rate", "experiment", "out",
+)  # fmt: skip
+
+
+def is_v1(d: Any) -> bool:
+    """Whether ``config.json``'s data is of the first format (flat, no version)."""
+    return isinstance(d, dict) and "format" not in d and "experiment" in d and "algorithm" in d
+
+
+def _v1_members(d: dict) -> list[tuple[str, str]]:
+    from cpgjax import experiments
+
+    names = list(experiments.PAPER) if d["experiment"] == "all" else [d["experiment"]]
+    algs: list[str] = []
+    for a in str(d["algorithm"]).split(","):
+        for n in registry.PAPER if a.strip() == "both" else [a.strip()]:
+            if n and n not in algs:
+                algs.append(n)
+    return [(e, a) for e in names for a in algs]
+
+
+def v1_fingerprint(d: dict, backend: str) -> dict:
+    """The fingerprint the first format wrote into its checkpoints, from its config.json."""
+    from cpgjax import experiments
+
+    es = {k: d[f"es_{k}"] for k in ("population", "sigma0", "learning_rate")}
+    out = []
+    for name, alg in _v1_members(d):
+        exp = experiments.get(name)
+        m = {
+            "experiment": name,
+            "algorithm": alg,
+            "steps": d["steps"] if d.get("steps") is not None else exp.steps,
+            "backend": backend,
+            "ea": {
+                k: d[f"ea_{k}"]
+                for k in ("pop_size", "n_children", "mutation_fraction", "mutation_sigma")
+            },
+            "pibb": {k: d[f"pibb_{k}"] for k in ("n_rollouts", "sigma0", "decay", "h")},
+            "es": es,
+            "protocol": {k: d[k] for k in ("noise", "cpg_assignment", "start_phase")},
+        }
+        body = d.get("morphology") or exp.morphology
+        if body != "half_cheetah":
+            m["morphology"] = body
+        if backend == "mjx":
+            m["mjx"] = {
+                "unroll": 1,
+                "iterations": d.get("mjx_iterations"),
+                "ls_iterations": d.get("mjx_ls_iterations"),
+                "while_linesearch": True,
+            }
+        m["seeds"] = list(range(d["seed"], d["seed"] + d["seeds"]))
+        out.append(m)
+    return {"members": out}
+
+
+def migrate_v1(d: dict, backend: str, reason: str = "") -> RunConfig:
+    """The :class:`RunConfig` of a first-format ``config.json`` (``backend``: the concrete
+    backend its checkpoints were made on); ConfigError naming a bad key."""
+    from cpgjax import experiments
+
+    unknown = [k for k in d if k not in V1_KEYS]
+    if unknown:
+        raise ConfigError(
+            f"config.json: {unknown[0]}", d[unknown[0]], "a first-format key", "unknown"
+        )
+    preset = PROTOCOLS.get(d.get("protocol") or "paper", Protocol())
+    protocol = dataclasses.replace(
+        preset, **{k: d[k] for k in ("noise", "cpg_assignment", "start_phase") if d.get(k)}
+    )
+    engine = physics.EngineOptions(
+        physics.MJXOptions(
+            iterations=d.get("mjx_iterations"), ls_iterations=d.get("mjx_ls_iterations")
+        ),
+        physics.WarpOptions(d.get("warp_graph") or "step"),
+    )
+    members = []
+    for name, alg in _v1_members(d):
+        entry = registry.get(alg)
+        prefix = {"ea": "ea", "pibb": "pibb"}.get(alg, "es")  # the first format's flags
+        own = {
+            f.name: d[f"{prefix}_{f.name}"]
+            for f in dataclasses.fields(entry.settings)
+            if f"{prefix}_{f.name}" in d
+        }
+        members.append(
+            experiments.get(name).config(
+                alg,
+                settings=entry.settings(**own),
+                body=d.get("morphology"),
+                protocol=protocol,
+                generations=d.get("generations"),
+                steps=d.get("steps"),
+                backend=backend,
+                engine=engine,
+            )
+        )
+    ex = Execution(
+        **{k: d[k] for k in ("chunk", "checkpoint_every", "eval_episodes", "window") if k in d}
+    )
+    return RunConfig(
+        name=d["experiment"],
+        members=tuple(members),
+        seed=d["seed"],
+        seeds=d["seeds"],
+        backend_reason=reason,
+        execution=ex,
+        legacy_fingerprint=v1_fingerprint(d, backend),
+    )

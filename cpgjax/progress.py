@@ -1,0 +1,118 @@
+"""Progress callbacks of the training loop: the console bar, metrics.csv, TensorBoard.
+
+Each is a function of a :class:`cpgjax.runner.Event` (a ``progress_fn``, as brax's
+trainers take one); :func:`combine` runs several.  The command line uses the console bar
+(unless ``--quiet``), always keeps ``metrics.csv`` current at every checkpoint, and adds
+TensorBoard scalars with ``--tensorboard`` (the ``tensorboard`` extra): per strategy and
+seed the best and mean return of each generation, and env steps per second.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from cpgjax import outputs
+
+
+def combine(*fns: Callable | None) -> Callable:
+    """One callback that calls every given one in turn."""
+    active = [f for f in fns if f is not None]
+
+    def call(event) -> None:
+        for f in active:
+            f(event)
+
+    return call
+
+
+def console(label: str | None = None, enabled: bool = True) -> Callable:
+    """A tqdm bar: generations done, each member's best of the last generation, env steps/s."""
+    from tqdm.auto import tqdm
+
+    bar = []
+
+    def call(e) -> None:
+        if e.kind == "start":
+            name = label or ", ".join(m.label for m in e.members)
+            name = name if len(e.members) <= 2 else f"{len(e.members)} runs"
+            bar.append(
+                tqdm(total=e.total, initial=e.done, desc=name, unit="gen", disable=not enabled,
+                     dynamic_ncols=True, leave=True)
+            )  # fmt: skip
+        elif e.kind == "chunk" and bar:
+            bar[0].update(e.done - bar[0].n)
+            last = e.best[:, :, -1]
+            text = " ".join(
+                f"{m.strategy} {np.nanmax(last[i]):.0f}"
+                for i, m in enumerate(e.members)
+                if e.member_done(i) == e.done and np.isfinite(last[i]).any()
+            )
+            bar[0].set_postfix_str(text[:60] + f" | {e.rate:,.0f} steps/s")
+        elif e.kind == "end" and bar:
+            bar[0].close()
+
+    return call
+
+
+def metrics_csv(folders: dict[str, Path]) -> Callable:
+    """Rewrite each experiment's ``metrics.csv`` (``folders``: experiment -> folder) with
+    everything trained so far, at every checkpoint."""
+
+    def call(e) -> None:
+        if e.kind != "checkpoint":
+            return
+        for name, folder in folders.items():
+            idx = [i for i, m in enumerate(e.members) if m.experiment == name]
+            outputs.write_metrics(
+                folder,
+                [
+                    outputs.Curve(
+                        e.members[i], e.seeds, e.best[i, :, : e.member_done(i)],
+                        e.mean[i, :, : e.member_done(i)], e.wall[: e.member_done(i)],
+                        e.env_steps[i, : e.member_done(i)],
+                    )
+                    for i in idx
+                ],
+            )  # fmt: skip
+
+    return call
+
+
+def tensorboard(folder: Path) -> Callable:
+    """TensorBoard scalars under ``folder`` (one run per member): ``best/seed_N``,
+    ``mean/seed_N`` per generation and ``env_steps_per_second``."""
+    try:
+        from tensorboardX import SummaryWriter
+    except ImportError:
+        raise ValueError(
+            "--tensorboard needs the tensorboardX package: pip install 'cpgjax[tensorboard]'"
+        ) from None
+    writers: dict[int, SummaryWriter] = {}
+    written = [0]
+
+    def call(e) -> None:
+        if e.kind == "start":
+            written[0] = e.done
+            return
+        if e.kind not in ("chunk", "end"):
+            return
+        for i, m in enumerate(e.members):
+            w = writers.get(i)
+            if w is None:
+                w = writers[i] = SummaryWriter(str(folder / m.label.replace("/", "-")))
+            for g in range(written[0], e.member_done(i)):
+                for j, seed in enumerate(e.seeds):
+                    w.add_scalar(f"best/seed_{seed}", float(e.best[i, j, g]), g + 1)
+                    w.add_scalar(f"mean/seed_{seed}", float(e.mean[i, j, g]), g + 1)
+            if e.kind == "chunk" and e.member_done(i) == e.done:
+                w.add_scalar("env_steps_per_second", e.rate, e.done)
+            w.flush()
+        written[0] = e.done
+        if e.kind == "end":
+            for w in writers.values():
+                w.close()
+
+    return call
