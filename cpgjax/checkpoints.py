@@ -159,7 +159,9 @@ def _restore_step(mngr, step: int, abstract, fingerprint: dict, legacy, director
         )
     r = mngr.restore(
         step,
-        args=ocp.args.Composite(state=ocp.args.StandardRestore(), history=ocp.args.StandardRestore()),
+        args=ocp.args.Composite(
+            state=ocp.args.StandardRestore(), history=ocp.args.StandardRestore()
+        ),
     )
     state = _rebuild(abstract, r["state"])
     history = {k: np.asarray(v) for k, v in r["history"].items()}

@@ -454,10 +454,17 @@ def _v1_members(d: dict) -> list[tuple[str, str]]:
     return [(e, a) for e in names for a in algs]
 
 
-def v1_fingerprint(d: dict, backend: str) -> dict:
-    """The fingerprint the first format wrote into its checkpoints, from its config.json."""
+V1_LAST = ("noise", "ea_pop_size", "pibb_sigma0", "es_population")
+"""Keys that every config.json of the first format's last version has."""
+
+
+def v1_fingerprint(d: dict, backend: str) -> dict | None:
+    """The fingerprint the first format wrote into its checkpoints, from its config.json
+    (None for its earliest versions, whose checkpoints are not resumed)."""
     from cpgjax import experiments
 
+    if any(k not in d for k in V1_LAST):
+        return None
     es = {k: d[f"es_{k}"] for k in ("population", "sigma0", "learning_rate")}
     out = []
     for name, alg in _v1_members(d):
@@ -504,6 +511,7 @@ def migrate_v1(d: dict, backend: str, reason: str = "") -> RunConfig:
     protocol = dataclasses.replace(
         preset, **{k: d[k] for k in ("noise", "cpg_assignment", "start_phase") if d.get(k)}
     )
+    # (the earliest first-format files lack the protocol and strategy keys: the defaults)
     engine = physics.EngineOptions(
         physics.MJXOptions(
             iterations=d.get("mjx_iterations"), ls_iterations=d.get("mjx_ls_iterations")

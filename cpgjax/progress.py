@@ -48,7 +48,7 @@ def console(label: str | None = None, enabled: bool = True) -> Callable:
             text = " ".join(
                 f"{m.strategy} {np.nanmax(last[i]):.0f}"
                 for i, m in enumerate(e.members)
-                if e.member_done(i) == e.done and np.isfinite(last[i]).any()
+                if np.isfinite(last[i]).any()
             )
             bar[0].set_postfix_str(text[:60] + f" | {e.rate:,.0f} steps/s")
         elif e.kind == "end" and bar:
@@ -57,62 +57,54 @@ def console(label: str | None = None, enabled: bool = True) -> Callable:
     return call
 
 
-def metrics_csv(folders: dict[str, Path]) -> Callable:
-    """Rewrite each experiment's ``metrics.csv`` (``folders``: experiment -> folder) with
-    everything trained so far, at every checkpoint."""
+def metrics_csv(folders: list[dict[str, Path]]) -> Callable:
+    """Rewrite each part's ``metrics.csv`` (``folders[part]``: experiment -> folder) with
+    everything it trained so far, at each of its checkpoints."""
 
     def call(e) -> None:
         if e.kind != "checkpoint":
             return
-        for name, folder in folders.items():
-            idx = [i for i, m in enumerate(e.members) if m.experiment == name]
-            outputs.write_metrics(
-                folder,
-                [
-                    outputs.Curve(
-                        e.members[i], e.seeds, e.best[i, :, : e.member_done(i)],
-                        e.mean[i, :, : e.member_done(i)], e.wall[: e.member_done(i)],
-                        e.env_steps[i, : e.member_done(i)],
-                    )
-                    for i in idx
-                ],
-            )  # fmt: skip
+        for name, folder in folders[e.part].items():
+            curves = [
+                outputs.Curve(m, e.seeds, e.best[i], e.mean[i], e.wall, e.env_steps[i])
+                for i, m in enumerate(e.members)
+                if m.experiment == name
+            ]
+            outputs.write_metrics(folder, curves)
 
     return call
 
 
 def tensorboard(folder: Path) -> Callable:
-    """TensorBoard scalars under ``folder`` (one run per member): ``best/seed_N``,
-    ``mean/seed_N`` per generation and ``env_steps_per_second``."""
+    """TensorBoard scalars under ``folder`` (one TensorBoard run per member), written at
+    each checkpoint: ``best/seed_N`` and ``mean/seed_N`` per generation, and
+    ``env_steps_per_second`` (the member's own episodes)."""
     try:
         from tensorboardX import SummaryWriter
     except ImportError:
         raise ValueError(
             "--tensorboard needs the tensorboardX package: pip install 'cpgjax[tensorboard]'"
         ) from None
-    writers: dict[int, SummaryWriter] = {}
-    written = [0]
+    writers: dict[tuple[int, int], SummaryWriter] = {}
+    written: dict[int, int] = {}
 
     def call(e) -> None:
-        if e.kind == "start":
-            written[0] = e.done
-            return
-        if e.kind not in ("chunk", "end"):
+        if e.kind not in ("checkpoint", "finished"):
             return
         for i, m in enumerate(e.members):
-            w = writers.get(i)
+            w = writers.get((e.part, i))
             if w is None:
-                w = writers[i] = SummaryWriter(str(folder / m.label.replace("/", "-")))
-            for g in range(written[0], e.member_done(i)):
+                w = writers[(e.part, i)] = SummaryWriter(str(folder / m.label.replace("/", "-")))
+            for g in range(written.get(e.part, 0), e.done):
                 for j, seed in enumerate(e.seeds):
                     w.add_scalar(f"best/seed_{seed}", float(e.best[i, j, g]), g + 1)
                     w.add_scalar(f"mean/seed_{seed}", float(e.mean[i, j, g]), g + 1)
-            if e.kind == "chunk" and e.member_done(i) == e.done:
-                w.add_scalar("env_steps_per_second", e.rate, e.done)
+                if g > 0 and e.wall[g] > e.wall[g - 1]:
+                    per = (e.env_steps[i, g] - e.env_steps[i, g - 1]) * len(e.seeds)
+                    w.add_scalar("env_steps_per_second", per / (e.wall[g] - e.wall[g - 1]), g + 1)
             w.flush()
-        written[0] = e.done
-        if e.kind == "end":
-            for w in writers.values():
+            if e.kind == "finished":
                 w.close()
+        written[e.part] = e.done
 
     return call

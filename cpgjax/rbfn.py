@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import operator
 from typing import NamedTuple
 
 import jax
@@ -132,24 +133,26 @@ def kernels(s: jax.Array, centres: jax.Array, gamma: float) -> jax.Array:
     return jnp.exp(-gamma * d2)
 
 
-def _motor(k: jax.Array, weights: jax.Array) -> jax.Array:
-    """``tanh(k @ weights.T)``, with the same bits whatever the batch it is vmapped over.
+def motor(k: jax.Array, weights: jax.Array) -> jax.Array:
+    """``tanh(k @ weights.T)``: kernel activations ``[..., n_kernels]`` to ``[..., n_outputs]``.
 
-    The barrier keeps ``tanh`` out of XLA:CPU's dot fusion (YNNPACK), which absorbs the
-    ``tanh`` only at some batch widths (not where a size-1 seed axis is squeezed away) and
-    rounds it differently from XLA's own ``tanh``: actions 1 ulp apart, and a seed's
-    PI^BB run would depend on how many seeds train with it.
+    The sum is written as multiply-adds in kernel order, not as a dot or a reduction, so
+    its bits do not depend on the batch it is vmapped over: XLA:CPU fuses a dot (or a
+    reduction) with the ``tanh`` after it into one YNNPACK kernel at some batch widths only
+    (not where vmap over one seed leaves a size-1 axis), and YNNPACK's ``tanh`` rounds
+    differently from XLA's, so a seed's numbers depended on how many seeds trained with it.
     """
-    return jnp.tanh(jax.lax.optimization_barrier(k @ weights.T))
+    terms = [k[..., j, None] * weights[:, j] for j in range(k.shape[-1])]
+    return jnp.tanh(functools.reduce(operator.add, terms))
 
 
 def actions(params: Params, signal: cpg.Signal, config: RBFNConfig = RBFNConfig()) -> jax.Array:
     """Motor commands ``[T, n_outputs]`` in [-1, 1] for one episode's signal."""
     centres = centres_of(params, config)
-    now = _motor(kernels(signal.current, centres, config.gamma), params.weights)
+    now = motor(kernels(signal.current, centres, config.gamma), params.weights)
     if not config.delayed_kernels or not config.delayed_outputs:
         return now
-    late = _motor(kernels(signal.delayed, centres, config.gamma), params.weights)
+    late = motor(kernels(signal.delayed, centres, config.gamma), params.weights)
     mask = np.zeros(config.n_outputs, bool)
     mask[list(config.delayed_outputs)] = True
     return jnp.where(mask, late, now)

@@ -1,23 +1,31 @@
 """Replay a trained policy in the real client: Gymnasium's own environment of its body.
 
-The run's morphology names it (``HalfCheetah-v5``, ``Ant-v5`` or ``Walker2d-v5``).
+The run's configuration names the body (``HalfCheetah-v5``, ``Ant-v5`` or
+``Walker2d-v5``) and the protocol of its evaluation.
 
 ``python -m cpgjax.replay RUN_DIR`` loads a run's best policy, builds one episode's
 actions and initial state exactly as training does (same key: same warm-up, noise and
 reset), steps Gymnasium's environment with ``env.step`` and prints the return Gymnasium
-reports next to the one cpgjax computed.  ``--video gait.gif`` (or ``.mp4``) and
-``--strip frames.png`` render the gait offscreen (set ``MUJOCO_GL=egl`` or ``osmesa``
-on a machine without a display).
+reports next to the one cpgjax computed.  ``--video [PATH]`` (a .gif or .mp4; default
+``RUN_DIR/gait_<strategy>.gif``) and ``--strip [PATH]`` render the gait offscreen; on a
+machine without a display an offscreen OpenGL platform is picked by itself (EGL, else
+OSMesa; ``MUJOCO_GL`` overrides it).
 """
 
 from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
+
+from cpgjax import interrupts
+
+VIDEO_SUFFIXES = (".gif", ".mp4")
+MAX_KEY = 2**32 - 1
 
 
 @dataclasses.dataclass
@@ -28,56 +36,82 @@ class Replay:
     distance: float  # forward displacement in metres (Gymnasium)
     steps: int = 0  # steps Gymnasium ran before it terminated the episode (or all)
     gym_id: str = ""
+    dt: float = 0.05  # seconds per environment step of the body
 
 
-def load_policy(run_dir: Path, algorithm: str, seed_index: int):
-    """``(theta [D], experiment name, steps, morphology or None)`` of a run's best policy."""
-    from cpgjax import io
+def headless_gl() -> str | None:
+    """Pick an offscreen OpenGL platform for MuJoCo when there is no display and none was
+    chosen (``MUJOCO_GL``): EGL where its library loads, else OSMesa.  Returns the choice."""
+    if os.environ.get("MUJOCO_GL") or os.environ.get("DISPLAY") or sys.platform == "darwin":
+        return os.environ.get("MUJOCO_GL")
+    import ctypes.util
 
-    cfg_path = run_dir / "config.json"
-    params_path = run_dir / f"best_params_{algorithm}.npz"
-    for p in (cfg_path, params_path):
+    for name, lib in (("egl", "EGL"), ("osmesa", "OSMesa")):
+        if ctypes.util.find_library(lib):
+            os.environ["MUJOCO_GL"] = name
+            os.environ.setdefault("PYOPENGL_PLATFORM", name)
+            return name
+    return None
+
+
+def load_policy(run_dir: Path, strategy: str, seed_index: int):
+    """``(theta [D], member)`` of a run's best policy; ``member``: its :class:`TrainConfig`."""
+    from cpgjax import io, run
+
+    for p in (run_dir / "config.json", run_dir / f"best_params_{strategy}.npz"):
         if not p.exists():
             raise ValueError(f"{p} does not exist; expected a finished cpgjax run folder")
-    cfg = io.read_json(cfg_path)
-    thetas = io.read_npz(params_path, ("theta",))["theta"]
+    config = run.load_saved(run_dir)
+    experiment = run_dir.name if len(config.experiments) > 1 else config.experiments[0]
+    member = next(
+        (m for m in config.members if m.strategy == strategy and m.experiment == experiment),
+        None,
+    )
+    if member is None:
+        raise ValueError(
+            f"{run_dir} holds no {strategy} run; it trains {', '.join(config.strategies)}"
+        )
+    params = run_dir / f"best_params_{strategy}.npz"
+    thetas = io.read_npz(params, ("theta",))["theta"]
     if thetas.ndim != 2 or thetas.shape[0] < 1 or not np.issubdtype(thetas.dtype, np.floating):
-        raise io.BadFile(f"{params_path}: theta has shape {thetas.shape}; expected [seeds, D]")
+        raise io.BadFile(f"{params}: theta has shape {thetas.shape}; expected [seeds, D]")
     if not 0 <= seed_index < len(thetas):
         raise ValueError(
             f"--seed-index={seed_index} is out of range; allowed: 0..{len(thetas) - 1}"
         )
-    steps = cfg.get("steps") or 1000
-    return thetas[seed_index], cfg["experiment"], int(steps), cfg.get("morphology")
+    return thetas[seed_index], member
 
 
 def replay(
     theta: np.ndarray,
-    experiment: str,
-    algorithm: str,
+    member,
     *,
-    steps: int = 1000,
     cpg_set: str = "nominal",
     noise_sigma: float | None = None,
     key: int = 0,
     render_every: int = 0,
     size: tuple[int, int] = (240, 320),
-    morphology: str | None = None,
+    steps: int | None = None,
 ) -> Replay:
-    """Drive the body's Gymnasium environment with the policy; compare with cpgjax's return."""
+    """Drive the body's Gymnasium environment with the policy; compare with cpgjax's return.
+
+    ``member`` is the run's :class:`~cpgjax.config.TrainConfig`; the episode is one of its
+    evaluations on ``cpg_set`` (``noise_sigma``: the run's unless given; ``steps`` too).
+    """
     import gymnasium as gym
     import jax
     import jax.numpy as jnp
 
-    from cpgjax import cpg, evaluate, experiments, physics
+    from cpgjax import cpg, evaluate, physics
 
-    exp = experiments.get(experiment)
     if cpg_set not in cpg.SET_NAMES:
         raise ValueError(f"unknown CPG set {cpg_set!r}; allowed: {', '.join(cpg.SET_NAMES)}")
     ec = dataclasses.replace(
-        exp.eval_config(algorithm, steps=steps, backend="mujoco", morphology=morphology),
+        member.eval_config,
+        backend="mujoco",
         cpg_sets=cpg.SET_NAMES,
-        noise_sigma=exp.noise_sigma if noise_sigma is None else noise_sigma,
+        noise_sigma=member.noise_sigma if noise_sigma is None else noise_sigma,
+        steps=member.steps if steps is None else steps,
     )
     theta = jnp.asarray(theta, jnp.float32)[None]
     ep = evaluate.episodes(
@@ -87,7 +121,6 @@ def replay(
     ours = float(
         physics.episode_return(ep.actions, ep.qpos0, ep.qvel0, morph=morph, backend="mujoco")[0]
     )
-
     with physics.captured_warnings():  # gymnasium compiles the same XML: same deprecation note
         env = gym.make(morph.gym_id)
     env.reset(seed=key)
@@ -95,33 +128,67 @@ def replay(
         np.asarray(ep.qpos0[0], np.float64), np.asarray(ep.qvel0[0], np.float64)
     )
     x0 = float(env.unwrapped.data.qpos[0])
-    renderer = None
+    renderer = camera = None
     frames = []
     if render_every:
-        import mujoco
-
-        model = env.unwrapped.model
-        renderer = mujoco.Renderer(model, *size)
-        has_track = mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track") >= 0
-        camera = "track" if has_track else mujoco.MjvCamera()
-        if not has_track:  # follow the torso from the side
-            camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-            camera.trackbodyid, camera.distance, camera.elevation = 1, 4.0, -15.0
+        renderer, camera = _renderer(env.unwrapped.model, size)
     total, survived = 0.0, 0
-    for t, a in enumerate(np.asarray(ep.actions[0])):
-        _, r, terminated, _, _ = env.step(a)
-        total += float(r)
-        survived += 1
-        if renderer is not None and t % render_every == 0:
-            renderer.update_scene(env.unwrapped.data, camera=camera)
-            frames.append(renderer.render().copy())
-        if terminated:
-            break
-    distance = float(env.unwrapped.data.qpos[0]) - x0
-    if renderer is not None:
-        renderer.close()
-    env.close()
-    return Replay(total, ours, frames, distance, survived, morph.gym_id)
+    try:
+        for t, a in enumerate(np.asarray(ep.actions[0])):
+            _, r, terminated, _, _ = env.step(a)
+            total += float(r)
+            survived += 1
+            if renderer is not None and t % render_every == 0:
+                renderer.update_scene(env.unwrapped.data, camera=camera)
+                frames.append(renderer.render().copy())
+            if terminated:
+                break
+            interrupts.check()
+        distance = float(env.unwrapped.data.qpos[0]) - x0
+    finally:
+        if renderer is not None:
+            renderer.close()
+        env.close()
+    return Replay(total, ours, frames, distance, survived, morph.gym_id, morph.dt)
+
+
+def _renderer(model, size):
+    """An offscreen renderer and camera (the model's ``track`` camera, or one following the
+    torso); ValueError in one line when no OpenGL platform can render."""
+    import mujoco
+
+    try:
+        renderer = mujoco.Renderer(model, *size)
+    except Exception as e:  # no display, no EGL/OSMesa: mujoco raises several kinds
+        raise ValueError(
+            f"cannot render ({type(e).__name__}: {str(e).splitlines()[0] if str(e) else ''}); "
+            "install an offscreen OpenGL (EGL or OSMesa) or set MUJOCO_GL"
+        ) from None
+    if mujoco.mj_name2id(model, mujoco.mjtObj.mjOBJ_CAMERA, "track") >= 0:
+        return renderer, "track"
+    camera = mujoco.MjvCamera()
+    camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
+    camera.trackbodyid, camera.distance, camera.elevation = 1, 4.0, -15.0
+    return renderer, camera
+
+
+def check_video_path(path: Path) -> Path:
+    """``path`` if a video can be written there (suffix and folder), else a one-line ValueError."""
+    if path.suffix.lower() not in VIDEO_SUFFIXES:
+        raise ValueError(
+            f"video {path} has suffix {path.suffix!r}; allowed: {', '.join(VIDEO_SUFFIXES)}"
+        )
+    return check_writable(path)
+
+
+def check_writable(path: Path) -> Path:
+    """``path`` if its folder exists (or can be made) and is writable, else a ValueError."""
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write {path}: {folder} is not a writable folder")
+    return path
 
 
 def write_video(path: Path, frames, fps: int = 20) -> Path:
@@ -130,9 +197,7 @@ def write_video(path: Path, frames, fps: int = 20) -> Path:
 
     from cpgjax import io
 
-    ext = path.suffix.lower()
-    if ext not in (".gif", ".mp4"):
-        raise ValueError(f"video {path} has suffix {ext!r}; allowed: .gif, .mp4")
+    ext = check_video_path(path).suffix.lower()
     data = iio.imwrite(
         "<bytes>",
         np.stack(frames),
@@ -144,35 +209,29 @@ def write_video(path: Path, frames, fps: int = 20) -> Path:
 
 def write_strip(path: Path, frames, n: int = 8, stride: int = 2, title: str = "") -> Path:
     """A strip of ``n`` frames ``stride`` apart from mid-episode (the paper's Fig. 4), PNG."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    from cpgjax import io
+    from cpgjax import io, plots
 
     start = max(0, min(len(frames) // 2, len(frames) - n * stride))
     idx = [min(start + i * stride, len(frames) - 1) for i in range(n)]
-    fig, axes = plt.subplots(1, n, figsize=(2.0 * n, 1.8))
+    fig, axes = plots.figure(1, n, figsize=(2.0 * n, 1.8))
     for ax, i in zip(np.atleast_1d(axes), idx, strict=True):
         ax.imshow(frames[i])
         ax.set_axis_off()
     if title:
         fig.suptitle(title)
     io.write_figure(path, fig)
-    plt.close(fig)
     return path
 
 
-def main(argv=None) -> int:
+def _parser() -> argparse.ArgumentParser:
+    from cpgjax.algorithms import registry
+
     ap = argparse.ArgumentParser(
         prog="python -m cpgjax.replay",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     ap.add_argument("run_dir", type=Path, help="a finished run folder (python -m cpgjax.run --out)")
-    from cpgjax.algorithms import registry
-
     ap.add_argument(
         "--algorithm", choices=list(registry.STRATEGIES), default="ea", help="default: ea"
     )
@@ -181,48 +240,90 @@ def main(argv=None) -> int:
         "--cpg-set", default="nominal", help="nominal, medium or high (default: nominal)"
     )
     ap.add_argument(
-        "--noise", type=float, default=None, help="signal noise sigma (default: the experiment's)"
+        "--noise-sigma", type=float, default=None, help="noise std (default: the run's)"
     )
-    ap.add_argument("--key", type=int, default=0, help="episode randomness (default: 0)")
-    ap.add_argument("--video", type=Path, default=None, help="write a .gif or .mp4 of the gait")
-    ap.add_argument("--strip", type=Path, default=None, help="write a PNG strip of frames")
+    ap.add_argument(
+        "--key", type=int, default=0, help=f"episode randomness, 0..{MAX_KEY} (default: 0)"
+    )
+    ap.add_argument("--steps", type=int, default=None, help="episode length (default: the run's)")
+    ap.add_argument(
+        "--video", type=Path, nargs="?", const=True, default=None,
+        help="write a .gif or .mp4 of the gait (default path: RUN_DIR/gait_<algorithm>.gif)",
+    )  # fmt: skip
+    ap.add_argument(
+        "--strip", type=Path, nargs="?", const=True, default=None,
+        help="write a PNG strip of frames (default path: RUN_DIR/strip_<algorithm>.png)",
+    )  # fmt: skip
     ap.add_argument("--every", type=int, default=3, help="render every N steps (default: 3)")
-    args = ap.parse_args(argv)
+    return ap
+
+
+def _checked(args: argparse.Namespace) -> argparse.Namespace:
+    """The arguments with the output paths resolved; a ValueError for a bad one."""
+    from cpgjax import config, fields
+
+    fields.check_range(
+        "--noise-sigma",
+        args.noise_sigma if args.noise_sigma is not None else 0.0,
+        low=0.0,
+        high=10.0,
+    )
+    fields.check_range("--key", args.key, low=0, high=MAX_KEY)
+    fields.check_range("--every", args.every, low=1, high=1_000_000)
+    if args.steps is not None:
+        fields.check_range("--steps", args.steps, low=1, high=config.MAX_STEPS)
+    if args.video is True:
+        args.video = args.run_dir / f"gait_{args.algorithm}.gif"
+    if args.strip is True:
+        args.strip = args.run_dir / f"strip_{args.algorithm}.png"
+    if args.video is not None:
+        check_video_path(args.video)
+    if args.strip is not None:
+        check_writable(args.strip)
+    return args
+
+
+def main(argv=None) -> int:
+    interrupts.install()
+    args = _parser().parse_args(argv)
+    from cpgjax import io
+
     try:
-        if args.noise is not None and args.noise < 0:
-            raise ValueError(f"--noise={args.noise} is out of range; allowed: >= 0")
-        if args.every < 1:
-            raise ValueError(f"--every={args.every} is out of range; allowed: >= 1")
-        theta, exp, steps, body = load_policy(args.run_dir, args.algorithm, args.seed_index)
+        args = _checked(args)
+        if args.video or args.strip:
+            headless_gl()
+        theta, member = load_policy(args.run_dir, args.algorithm, args.seed_index)
         render = args.every if (args.video or args.strip) else 0
         r = replay(
             theta,
-            exp,
-            args.algorithm,
-            steps=steps,
+            member,
             cpg_set=args.cpg_set,
-            noise_sigma=args.noise,
+            noise_sigma=args.noise_sigma,
             key=args.key,
             render_every=render,
-            morphology=body,
+            steps=args.steps,
         )
-    except ValueError as e:
+        print(
+            f"{member.label} seed index {args.seed_index}, CPG set {args.cpg_set}, {r.steps} steps"
+        )
+        print(f"  Gymnasium {r.gym_id} return: {r.gym_return:.4f} ({r.steps} steps)")
+        print(f"  cpgjax return: {r.cpgjax_return:.4f}")
+        print(
+            f"  distance {r.distance:.2f} m, mean velocity {r.distance / (r.steps * r.dt):.2f} m/s"
+        )
+        if args.video:
+            print(f"  video: {write_video(args.video, r.frames)}")
+        if args.strip:
+            print(f"  frames: {write_strip(args.strip, r.frames, title=member.label)}")
+    except (ValueError, io.BadFile) as e:
         print(f"cpgjax.replay: error: {e}", file=sys.stderr)
         return 2
-    print(
-        f"{exp}/{args.algorithm} seed index {args.seed_index}, CPG set {args.cpg_set}, "
-        f"{steps} steps"
-    )
-    from cpgjax import morphologies
-
-    dt = morphologies.get(body or "half_cheetah").dt
-    print(f"  Gymnasium {r.gym_id} return: {r.gym_return:.4f} ({r.steps} steps)")
-    print(f"  cpgjax return: {r.cpgjax_return:.4f}")
-    print(f"  distance {r.distance:.2f} m, mean velocity {r.distance / (r.steps * dt):.2f} m/s")
-    if args.video:
-        print(f"  video: {write_video(args.video, r.frames)}")
-    if args.strip:
-        print(f"  frames: {write_strip(args.strip, r.frames, title=f'{exp} / {args.algorithm}')}")
+    except OSError as e:
+        print(f"cpgjax.replay: error: {io.os_error_text(e)}", file=sys.stderr)
+        return 2
+    except (interrupts.Stopped, KeyboardInterrupt) as e:
+        print("\ncpgjax.replay: stopped", file=sys.stderr)
+        return getattr(e, "exit_code", 130)
     return 0
 
 

@@ -1,68 +1,147 @@
-"""The reproduction report: figures and ``results.md`` from finished runs, no retraining.
+"""The reproduction report: the paper's claims decided from whatever runs exist.
 
-``python -m cpgjax.report RUNS_DIR`` reads every ``RUNS_DIR/<experiment>/`` written by
-``python -m cpgjax.run`` (metrics.csv, summary.json, best_params_*.npz) and writes to
-``--out`` (default ``RUNS_DIR/report``):
+``python -m cpgjax.report PATH... [--out DIR] [--markdown FILE]`` reads every run folder
+under the given paths (any folder written by ``python -m cpgjax.run`` or
+``python -m cpgjax.study``: its config.json and metrics.csv; summary.json once finished),
+and writes ``results.md`` and its figures:
 
-- ``fig2_cpg_signals.png``, ``fig3_noisy_signal.png``: the CPG inputs;
-- ``fig5a_nominal_fixed.png``, ``fig5b_nominal.png``, ``fig6_alternating.png``,
-  ``fig7_alternating_noisy.png``: reward curves, mean over seeds with 95% bands;
-- ``fig4_gait.png`` and ``gait.gif``: the learned gait rendered offscreen (if it renders);
-- ``noise_sweep.json``: returns of the trained policies under signal noise 0 ... 0.2;
-- ``results.md``: the tables, beside the paper's claims.
+- for every claim of the paper (Figs. 5a, 5b, 6, 7; EA against PI^BB under noise) a row
+  per reading (protocol, backend, generations): seeds, mean and 95% interval of the final
+  best reward, the interval of the difference where the claim compares two methods, and a
+  verdict (reproduced / not reproduced / undecided) by the rule stated beside the table;
+  rows under 10 seeds are marked provisional; the paper's number and the authors' logged
+  number stand beside ours;
+- the strategies table (final reward, reward at equal env steps, seconds per generation),
+  the bodies table (Ant, Walker2d) with their rendered gaits, the speed table;
+- the CPG inputs (Figs. 2, 3), a reward curve per run, the learned gait (Fig. 4), and a
+  noise-robustness sweep under each run's own noise placement.
+
+Nothing is trained; the numbers in the markdown all come from the run files.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
-FIGURES = {
+from cpgjax import interrupts
+
+FIGURE = {
     "nominal_fixed": "fig5a",
     "nominal": "fig5b",
     "alternating": "fig6",
     "alternating_noisy": "fig7",
-}
-PAPER = {
-    ("nominal_fixed", "ea"): "below PI^BB",
-    ("nominal_fixed", "pibb"): "reference (fixed centres)",
-    ("nominal", "ea"): "matches PI^BB, converges later",
-    ("nominal", "pibb"): "reference",
-    ("alternating", "ea"): "> 1000",
-    ("alternating", "pibb"): "stuck near 400",
-    ("alternating_noisy", "ea"): "≈ 1200 within 500 generations",
-    ("alternating_noisy", "pibb"): "no meaningful locomotion",
-}
+}  # noqa: E501
 SWEEP = (0.0, 0.025, 0.05, 0.1, 0.2)
-
-
-METRICS = {
-    "experiment": str,
-    "algorithm": str,
-    "seed": int,
-    "generation": int,
-    "best": float,
-    "mean": float,
-    "env_steps": int,
-    "wall_seconds": float,
+WINDOW = 20
+PROVISIONAL = 10
+METRICS = {"experiment": str, "algorithm": str, "seed": int, "generation": int, "best": float,
+           "mean": float, "env_steps": int, "wall_seconds": float}  # fmt: skip
+AUTHORS = {  # the authors' logged best at generation 500 (their results/*.csv; SPEC.md §8)
+    ("nominal_fixed", "ea"): "567 (20 % / σ 0.02 mutation)",
+    ("nominal", "ea"): "962",
+    ("alternating", "ea"): "1007",
+    ("alternating_noisy", "ea"): "1129",
+    ("alternating_noisy", "pibb"): "51 (−39 at epoch 150)",
 }
 
 
-def load_best(run_dir: Path) -> dict[str, np.ndarray]:
-    """``{algorithm: best[S, G]}`` from a run's metrics.csv (strictly parsed, complete)."""
+@dataclasses.dataclass(frozen=True)
+class Claim:
+    """A claim of the paper, and the rule that decides it from per-seed final rewards."""
+
+    figure: str
+    experiment: str
+    text: str
+    kind: str  # above, below, near: strategy a against value; less, greater, equal: a - b
+    a: str
+    b: str | None = None
+    value: float | None = None
+    margin: float = 0.0  # near: fraction of value; equal: fraction of b's mean
+
+
+CLAIMS = (
+    Claim("5a", "nominal_fixed", "EA (fixed centres) below PI^BB", "less", "ea", "pibb"),
+    Claim("5b", "nominal", "EA matches PI^BB", "equal", "ea", "pibb", margin=0.2),
+    Claim("6", "alternating", "EA above 1000", "above", "ea", value=1000),
+    Claim("6", "alternating", "PI^BB stuck near 400", "near", "pibb", value=400, margin=0.25),
+    Claim(
+        "7",
+        "alternating_noisy",
+        "EA ≈ 1200 within 500 generations",
+        "near",
+        "ea",
+        value=1200,
+        margin=0.2,
+    ),  # noqa: E501
+    Claim("7", "alternating_noisy", "PI^BB: no meaningful locomotion", "below", "pibb", value=100),
+    Claim("7", "alternating_noisy", "EA beats PI^BB under noise", "greater", "ea", "pibb"),
+)
+RULES = (
+    "Verdicts, from the 95% interval over seeds (Student t; Welch's for a difference): "
+    "*above/below X*: reproduced when the whole interval is on the claimed side of X, not "
+    "reproduced when it is wholly on the other; *near X*: reproduced when the interval lies "
+    "within the stated margin of X, not reproduced when it lies wholly outside it; *A below / "
+    "beats B*: the interval of A − B on the claimed side of 0 (or wholly on the other); *A "
+    "matches B*: the interval of A − B within ±20 % of B's mean (or wholly outside it); "
+    "anything else is undecided.  'No meaningful locomotion' is read as a final best reward "
+    "below 100 (about 0.1 m/s over 50 s).  Rows with fewer than 10 seeds are provisional."
+)
+
+
+@dataclasses.dataclass
+class Record:
+    """One run folder as the report reads it."""
+
+    folder: Path
+    label: str
+    run: object  # its cpgjax.config.RunConfig
+    experiment: str
+    members: tuple
+    best: dict  # strategy -> best [S, G]
+    env_steps: dict  # strategy -> [G]
+    wall: np.ndarray  # [G]
+    summary: dict | None
+
+    @property
+    def body(self) -> str:
+        return self.members[0].body
+
+    @property
+    def protocol(self):
+        return self.members[0].protocol
+
+    @property
+    def reading(self) -> str:
+        m = self.members[0]
+        bits = [self.protocol.describe(), self.run.backend, f"{m.generations} gens"]
+        return f"`{self.label}`: " + ", ".join(bits) + ("" if self.summary else ", unfinished")
+
+    def final(self, strategy: str) -> np.ndarray:
+        from cpgjax import plots
+
+        return plots.rolling_mean(self.best[strategy], WINDOW)[:, -1]
+
+
+def load_metrics(path: Path) -> tuple[dict, dict, np.ndarray]:
+    """``({strategy: best[S, G]}, {strategy: env_steps[G]}, wall[G])`` of a metrics.csv, strictly."""
     from cpgjax import io
 
-    path = run_dir / "metrics.csv"
     cols = io.read_csv(path, METRICS)
-    per: dict[str, dict[int, dict[int, float]]] = {}
-    for alg, seed, g, b in zip(
-        cols["algorithm"], cols["seed"], cols["generation"], cols["best"], strict=True
-    ):
-        per.setdefault(alg, {}).setdefault(seed, {})[g] = b
-    out = {}
+    per: dict[str, dict[int, dict[int, tuple]]] = {}
+    for i, (alg, seed, g) in enumerate(
+        zip(cols["algorithm"], cols["seed"], cols["generation"], strict=True)
+    ):  # noqa: E501
+        rows = per.setdefault(alg, {}).setdefault(seed, {})
+        if g in rows:
+            raise io.BadFile(f"{path} line {i + 2}: {alg} seed {seed} generation {g} appears twice")
+        rows[g] = (cols["best"][i], cols["env_steps"][i], cols["wall_seconds"][i])
+    best, steps, wall = {}, {}, np.zeros(0)
     for alg, seeds in per.items():
         lengths = {len(v) for v in seeds.values()}
         for seed, v in seeds.items():
@@ -71,24 +150,196 @@ def load_best(run_dir: Path) -> dict[str, np.ndarray]:
                     f"{path}: {alg} seed {seed} has generations {min(v)}..{max(v)} of "
                     f"{max(lengths)}; expected 1..{max(lengths)} for every seed"
                 )
-        out[alg] = np.array([[v[g] for g in sorted(v)] for _, v in sorted(seeds.items())])
-    return out
+        ordered = [v for _, v in sorted(seeds.items())]
+        best[alg] = np.array([[r[g][0] for g in sorted(r)] for r in ordered])
+        steps[alg] = np.array([ordered[0][g][1] for g in sorted(ordered[0])])
+        w = np.array([ordered[0][g][2] for g in sorted(ordered[0])])
+        wall = w if len(w) > len(wall) else wall
+    return best, steps, wall
 
 
-def _window(run_dir: Path) -> int:
-    """The rolling-mean window the run was made with (its config.json; 20 before it was kept)."""
+def discover(paths: list[Path]) -> list[Record]:
+    """Every run folder under ``paths`` (metrics.csv beside a config.json), sorted by path."""
     from cpgjax import io
+    from cpgjax import run as run_cli
 
-    path = run_dir / "config.json"
-    w = io.read_json(path).get("window", 20) if path.exists() else 20
-    if not isinstance(w, int) or w < 1:
-        raise io.BadFile(f"{path}: window={w!r} is not a positive integer")
-    return w
+    found = sorted({p.parent for path in paths for p in Path(path).rglob("metrics.csv")})
+    records = []
+    for folder in found:
+        if not (folder / "config.json").exists() or "checkpoints" in folder.parts:
+            continue
+        run = run_cli.load_saved(folder)
+        experiment = folder.name if len(run.experiments) > 1 else run.experiments[0]
+        members = tuple(m for m in run.members if m.experiment == experiment)
+        if not members:
+            raise io.BadFile(f"{folder}/config.json has no member of experiment {experiment!r}")
+        best, steps, wall = load_metrics(folder / "metrics.csv")
+        summary = (
+            io.read_json(folder / "summary.json") if (folder / "summary.json").exists() else None
+        )
+        rel = os.path.relpath(folder.resolve())
+        label = str(folder.resolve()) if rel.startswith("..") else rel
+        records.append(Record(folder, label, run, experiment, members, best, steps, wall, summary))
+    return records
 
 
-def _num(x, fmt: str = ".0f") -> str:
-    """A number of a summary (``null`` is how cpgjax writes NaN) for a table."""
-    return "nan" if x is None else format(float(x), fmt)
+# -- verdicts ---------------------------------------------------------------------------
+
+
+def judge(claim: Claim, rec: Record) -> dict | None:
+    """The row of ``claim`` for one reading, or None when the run lacks its strategies."""
+    from cpgjax import stats
+
+    if claim.a not in rec.best or (claim.b and claim.b not in rec.best):
+        return None
+    a = rec.final(claim.a)
+    sa = stats.summary(a)
+    row = {"n": sa["n"], "a": sa, "b": None, "diff": None}
+    if claim.b:
+        b = rec.final(claim.b)
+        row["b"] = stats.summary(b)
+        d = stats.difference(a, b)
+        row["diff"] = d
+        lo, hi = d["mean"] - d["ci95"], d["mean"] + d["ci95"]
+        row["n"] = min(d["n"])
+        if claim.kind == "equal":
+            m = claim.margin * abs(row["b"]["mean"])
+            verdict = _interval(lo, hi, -m, m)
+        else:
+            verdict = _side(lo, hi, 0.0, claim.kind == "greater")
+    else:
+        lo, hi = sa["mean"] - sa["ci95"], sa["mean"] + sa["ci95"]
+        if claim.kind == "near":
+            verdict = _interval(
+                lo, hi, claim.value * (1 - claim.margin), claim.value * (1 + claim.margin)
+            )  # noqa: E501
+        else:
+            verdict = _side(lo, hi, claim.value, claim.kind == "above")
+    row["verdict"] = verdict + (" (provisional)" if row["n"] < PROVISIONAL else "")
+    return row
+
+
+def _side(lo: float, hi: float, x: float, above: bool) -> str:
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return "undecided"
+    if (lo > x) if above else (hi < x):
+        return "reproduced"
+    if (hi < x) if above else (lo > x):
+        return "not reproduced"
+    return "undecided"
+
+
+def _interval(lo: float, hi: float, a: float, b: float) -> str:
+    if not (np.isfinite(lo) and np.isfinite(hi)):
+        return "undecided"
+    if a <= lo and hi <= b:
+        return "reproduced"
+    if hi < a or lo > b:
+        return "not reproduced"
+    return "undecided"
+
+
+def _ci(s: dict | None) -> str:
+    if s is None or not np.isfinite(s["mean"]):
+        return "—"
+    half = "" if not np.isfinite(s["ci95"]) else f" ± {s['ci95']:.0f}"
+    return f"{s['mean']:.0f}{half}"
+
+
+def claims_table(records: list[Record]) -> list[str]:
+    lines = [
+        "| Fig. | claim | reading | seeds | EA / A | PI^BB / B | A − B | verdict | authors' log |",
+        "|---|---|---|---|---|---|---|---|---|",
+    ]
+    for c in CLAIMS:
+        rows = [
+            (r, judge(c, r))
+            for r in records
+            if r.experiment == c.experiment and r.body == "half_cheetah"
+        ]  # noqa: E501
+        rows = [(r, x) for r, x in rows if x is not None]
+        if not rows:
+            lines.append(
+                f"| {c.figure} | {c.text} | no run yet | 0 | | | | undecided | {AUTHORS.get((c.experiment, c.a), '—')} |"
+            )  # noqa: E501
+        for r, x in rows:
+            lines.append(
+                f"| {c.figure} | {c.text} | {r.reading} | {x['n']} | {_ci(x['a'])} | "
+                f"{_ci(x['b'])} | {_ci(x['diff'])} | {x['verdict']} | "
+                f"{AUTHORS.get((c.experiment, c.a), '—')} |"
+            )
+    return lines
+
+
+# -- the other tables -----------------------------------------------------------------------
+
+
+def strategies_table(records: list[Record]) -> list[str]:
+    from cpgjax import plots, stats
+
+    lines = []
+    for r in records:
+        if len(r.best) <= 2:
+            continue
+        budget = min(s[-1] for s in r.env_steps.values())
+        lines += [f"**{r.reading}** (reward at equal env steps: after {budget:,} per seed)", "",
+                  "| strategy | seeds | final best | at equal env steps | s per generation |",
+                  "|---|---|---|---|---|"]  # fmt: skip
+        per_gen = r.wall[-1] / len(r.wall) if len(r.wall) else float("nan")
+        for s, best in r.best.items():
+            g = int(np.searchsorted(r.env_steps[s], budget))
+            equal = plots.rolling_mean(best[:, : g + 1], WINDOW)[:, -1]
+            f = stats.summary(r.final(s))
+            lines.append(
+                f"| {s} | {f['n']} | {_ci(f)} | {_ci(stats.summary(equal))} | {per_gen:.2f} (shared) |"
+            )  # noqa: E501
+        lines.append("")
+    return lines
+
+
+def bodies_table(records: list[Record], gaits: dict) -> list[str]:
+    from cpgjax import stats
+
+    rows = [r for r in records if r.body != "half_cheetah"]
+    if not rows:
+        return []
+    lines = ["| run | body | strategy | seeds | final best |", "|---|---|---|---|---|"]
+    for r in rows:
+        for s in r.best:
+            f = stats.summary(r.final(s))
+            lines.append(f"| {r.reading} | {r.body} | {s} | {f['n']} | {_ci(f)} |")
+    lines.append("")
+    for body, strip in gaits.items():
+        lines += [f"![{body} gait]({strip})", ""]
+    return lines
+
+
+def speed_table(records: list[Record]) -> list[str]:
+    lines = [
+        "| run | backend | device | seeds | episodes per generation | s per generation | env steps/s |",  # noqa: E501
+        "|---|---|---|---|---|---|---|",
+    ]
+    for r in records:
+        if not len(r.wall) or r.summary is None:
+            continue
+        seeds = next(iter(r.best.values())).shape[0]
+        per_gen = r.wall[-1] / len(r.wall)
+        episodes = (
+            sum((s[-1] - (s[-2] if len(s) > 1 else 0)) for s in r.env_steps.values())
+            * seeds
+            / r.members[0].steps
+        )  # noqa: E501
+        rate = sum(s[-1] for s in r.env_steps.values()) * seeds / r.wall[-1]
+        device = r.summary.get("device", "?")
+        lines.append(
+            f"| `{r.label}` | {r.run.backend} | {device} | {seeds} | {episodes:.0f} | {per_gen:.2f} | {rate:,.0f} |"
+        )  # noqa: E501
+    lines += ["", "The authors' implementation (a Python loop over `env.step`): about 59 s a "
+              "generation, 340 env steps/s, measured on the project's 2-core machine.", ""]  # fmt: skip
+    return lines
+
+
+# -- figures and the sweep ---------------------------------------------------------------
 
 
 def signal_figures(out: Path) -> list[Path]:
@@ -108,194 +359,183 @@ def signal_figures(out: Path) -> list[Path]:
         "nominal, noise sigma 0.05": np.asarray(
             cpg.set_signal(jax.random.key(0), tab, 0, 120, 0.05).current
         )
-    }
-    return [
-        plots.cpg_signals(out / "fig2_cpg_signals.png", sig, "CPG input signals (Fig. 2)"),
-        plots.cpg_signals(out / "fig3_noisy_signal.png", noisy, "Noisy CPG input (Fig. 3)"),
-    ]
+    }  # noqa: E501
+    plots.cpg_signals(out / "fig2_cpg_signals.png", sig, "CPG input signals (Fig. 2)")
+    plots.cpg_signals(out / "fig3_noisy_signal.png", noisy, "Noisy CPG input (Fig. 3)")
+    return [out / "fig2_cpg_signals.png", out / "fig3_noisy_signal.png"]
 
 
-def noise_sweep(runs: Path, levels=SWEEP, episodes: int = 5) -> dict:
-    """Return of the alternating and alternating_noisy policies under each noise level."""
+def curve_name(rec: Record) -> str:
+    slug = rec.label.replace(os.sep, "_").replace("/", "_")
+    return (
+        f"{FIGURE[rec.experiment]}_{slug}.png" if rec.experiment in FIGURE else f"curve_{slug}.png"
+    )
+
+
+def noise_sweep(records: list[Record], levels=SWEEP, episodes: int = 5) -> dict:
+    """Mean return of each finished alternating run's policies under each noise level, with
+    the run's own noise placement."""
+    import dataclasses as dc
+
     import jax
 
-    from cpgjax import evaluate, experiments, io
+    from cpgjax import evaluate, io
 
     res = {}
-    for exp_name in ("alternating", "alternating_noisy"):
-        d = runs / exp_name
-        for alg in ("ea", "pibb"):
-            p = d / f"best_params_{alg}.npz"
+    for r in records:
+        if (
+            r.summary is None
+            or not r.experiment.startswith("alternating")
+            or r.body != "half_cheetah"
+        ):  # noqa: E501
+            continue
+        for m in r.members:
+            p = r.folder / f"best_params_{m.strategy}.npz"
             if not p.exists():
                 continue
-            ec = experiments.get(exp_name).eval_config(alg, steps=_steps(d), backend="auto")
-            rows = evaluate.assess(
-                ec,
-                jax.numpy.asarray(io.read_npz(p, ("theta",))["theta"]),
-                jax.random.key(7),
-                episodes=episodes,
-                noise_levels=levels,
-            )
-            res[f"{exp_name}/{alg}"] = {
-                str(s): float(np.mean([r["mean_return"] for r in rows if r["noise_sigma"] == s]))
-                for s in levels
+            interrupts.check()
+            ec = dc.replace(m.eval_config, backend="mujoco")
+            rows = evaluate.assess(ec, jax.numpy.asarray(io.read_npz(p, ("theta",))["theta"]),
+                                   jax.random.key(7), episodes=episodes, noise_levels=levels)  # fmt: skip
+            res[f"{r.label}/{m.strategy}"] = {
+                "noise": m.protocol.noise,
+                **{
+                    str(s): float(
+                        np.mean([x["mean_return"] for x in rows if x["noise_sigma"] == s])
+                    )
+                    for s in levels
+                },  # noqa: E501
             }
     return res
 
 
-def _steps(run_dir: Path) -> int:
-    from cpgjax import io
-
-    return int(io.read_json(run_dir / "summary.json")["steps"])
-
-
-def gait(runs: Path, out: Path) -> list[Path]:
-    """Fig. 4: the alternating_noisy EA policy of seed 0, rendered through Gymnasium."""
+def gaits(records: list[Record], out: Path) -> dict[str, Path]:
+    """Fig. 4 and each other body's gait: seed 0's EA policy rendered through Gymnasium."""
     from cpgjax import replay
 
-    d = runs / "alternating_noisy"
-    if not (d / "best_params_ea.npz").exists():
-        d = next((runs / e for e in FIGURES if (runs / e / "best_params_ea.npz").exists()), None)
-        if d is None:
-            return []
-    theta, exp, steps, body = replay.load_policy(d, "ea", 0)
-    try:
-        r = replay.replay(
-            theta,
-            exp,
-            "ea",
-            steps=min(steps, 300),
-            cpg_set="nominal",
-            render_every=3,
-            morphology=body,
-        )
-    except Exception as e:  # no GL context on this machine
-        print(f"cpgjax.report: gait not rendered ({str(e).splitlines()[0][:120]})", file=sys.stderr)
-        return []
-    return [
-        replay.write_strip(out / "fig4_gait.png", r.frames, title=f"{exp} / EA (Fig. 4)"),
-        replay.write_video(out / "gait.gif", r.frames),
-    ]
+    chosen: dict[str, Record] = {}
+    for r in records:
+        if r.summary is not None and (r.folder / "best_params_ea.npz").exists():
+            if r.body not in chosen or r.experiment == "alternating_noisy":
+                chosen[r.body] = r
+    written = {}
+    for body, r in chosen.items():
+        theta, member = replay.load_policy(r.folder, "ea", 0)
+        try:
+            g = replay.replay(theta, member, steps=min(member.steps, 300), render_every=3)
+        except Exception as e:  # no GL context on this machine
+            print(
+                f"cpgjax.report: gait not rendered ({str(e).splitlines()[0][:120]})",
+                file=sys.stderr,
+            )  # noqa: E501
+            return written
+        name = "fig4_gait" if body == "half_cheetah" else f"gait_{body}"
+        written[body] = replay.write_strip(out / f"{name}.png", g.frames, title=f"{r.label} / EA")
+        if body == "half_cheetah":
+            replay.write_video(out / "gait.gif", g.frames)
+    return written
 
 
-def write(runs: Path, out: Path, *, sweep: bool = True, render: bool = True) -> Path:
-    """Write every figure and results.md; returns the path of results.md."""
-    from cpgjax import io, plots, stats
+def write(
+    paths, out: Path, *, markdown: Path | None = None, sweep: bool = True, render: bool = True
+) -> Path:  # noqa: E501
+    """Write every figure and results.md (``markdown``, default ``out/results.md``)."""
+    from cpgjax import io, plots
 
+    paths = [Path(p) for p in (paths if isinstance(paths, list | tuple) else [paths])]
+    records = discover(paths)
     out.mkdir(parents=True, exist_ok=True)
+    markdown = markdown or out / "results.md"
+    rel = lambda p: os.path.relpath(p, markdown.parent)  # noqa: E731
     signal_figures(out)
-    lines = ["# cpgjax reproduction results", ""]
-    meta = None
-    table = [
-        "| experiment | algorithm | seeds | final best (rolling mean), mean ± 95% CI "
-        "| per seed | paper |",
-        "|---|---|---|---|---|---|",
-    ]
-    velocity = []
-    for exp, fig in FIGURES.items():
-        d = runs / exp
-        if not (d / "metrics.csv").exists():
-            continue
-        summary = io.read_json(d / "summary.json")
-        meta = meta or summary
-        curves = load_best(d)
-        window = _window(d)
-        plots.reward_curve(
-            out / f"{fig}_{exp}.png", curves, f"{exp}: {summary['description']}", window=window
-        )
-        for alg, best in curves.items():
-            final = plots.rolling_mean(best, window)[:, -1]
-            f = stats.summary(final)
-            per = ", ".join(f"{x:.0f}" for x in final)
-            table.append(
-                f"| {exp} | {alg} | {f['n']} of {len(final)} (window {window}) | "
-                f"{f['mean']:.0f} ± {f['ci95']:.0f} | {per} | {PAPER.get((exp, alg), '')} |"
-            )
-            if exp.startswith("alternating"):
-                for row in summary["algorithms"][alg]["evaluation"]:
-                    velocity.append((exp, alg, row))
-    if meta:
-        lines += [
-            f"Runs: {len(meta['seeds'])} seeds, {meta['generations']} generations of "
-            f"{meta['steps']} steps, backend `{meta['backend']}` on {meta['device']}.",
-            "",
-        ]
-    lines += ["## Final best reward per experiment", "", *table, ""]
-    lines += ["Figures: " + ", ".join(f"[{f}]({f}_{e}.png)" for e, f in FIGURES.items()), ""]
-    if velocity:
-        lines += [
-            "## One alternating policy, three speeds",
-            "",
-            "Best policy of each seed on each CPG set (mean over seeds and episodes).",
-            "",
-            "| experiment | algorithm | CPG set | noise | return | velocity m/s |",
-            "|---|---|---|---|---|---|",
-        ]
-        lines += [
-            f"| {e} | {a} | {r['cpg_set']} | {_num(r['noise_sigma'], '.2f')} | "
-            f"{_num(r['mean_return'])} | {_num(r['mean_velocity'], '.2f')} |"
-            for e, a, r in velocity
-        ]
-        lines.append("")
+    lines = ["# cpgjax results", "", "Generated by `python -m cpgjax.report` from the run folders "
+             f"under {', '.join(f'`{p}`' for p in paths)}; nothing here is typed by hand.", ""]  # fmt: skip
+    lines += ["## The paper's claims", "", *claims_table(records), "", RULES, ""]
+    figures = []
+    for r in records:
+        interrupts.check()
+        path = out / curve_name(r)
+        plots.reward_curve(path, r.best, f"{r.label}: {r.protocol.describe()}", window=WINDOW)
+        figures.append(f"[{r.label}]({rel(path)})")
+    if figures:
+        lines += ["Reward curves (mean over seeds, 95% band): " + ", ".join(figures), ""]
+    strategy_lines = strategies_table(records)
+    if strategy_lines:
+        lines += ["## Strategies", "", *strategy_lines]
+    rendered = gaits(records, out) if render else {}
+    body_lines = bodies_table(
+        records, {b: rel(p) for b, p in rendered.items() if b != "half_cheetah"}
+    )  # noqa: E501
+    if body_lines:
+        lines += ["## Other bodies", "", *body_lines]
+    lines += ["## Speed", "", *speed_table(records)]
     if sweep:
-        res = noise_sweep(runs)
+        res = noise_sweep(records)
         io.write_json(out / "noise_sweep.json", res)
         if res:
+            lines += ["## Noise robustness", "",
+                      "Mean return over CPG sets, seeds and episodes under noise σ, placed as each run placed it.", "",  # noqa: E501
+                      "| policy | placement | " + " | ".join(f"σ {s}" for s in SWEEP) + " |",
+                      "|---|---|" + "---|" * len(SWEEP)]  # fmt: skip
             lines += [
-                "## Noise robustness",
-                "",
-                "Mean return over CPG sets, seeds and episodes under signal noise sigma.",
-                "",
-                "| policy | " + " | ".join(f"σ {s}" for s in SWEEP) + " |",
-                "|---|" + "---|" * len(SWEEP),
-            ]
-            lines += [
-                f"| {k} | " + " | ".join(_num(v[str(s)]) for s in SWEEP) + " |"
+                f"| {k} | {v['noise']} | " + " | ".join(f"{v[str(s)]:.0f}" for s in SWEEP) + " |"
                 for k, v in res.items()
-            ]
+            ]  # noqa: E501
             lines.append("")
-    if render and gait(runs, out):
-        lines += ["## Learned gait", "", "![gait](fig4_gait.png)", "", "[animation](gait.gif)", ""]
-    return io.write_text(out / "results.md", "\n".join(lines) + "\n")
+    if "half_cheetah" in rendered:
+        lines += ["## Learned gait (Fig. 4)", "", f"![gait]({rel(rendered['half_cheetah'])})", "",
+                  f"[animation]({rel(out / 'gait.gif')})", ""]  # fmt: skip
+    lines += [
+        "## Runs",
+        "",
+        "| run | reading | seeds | generations | steps | backend | device |",
+        "|---|---|---|---|---|---|---|",
+    ]  # noqa: E501
+    for r in records:
+        s = next(iter(r.best.values()))
+        device = (r.summary or {}).get("device", "—")
+        lines.append(
+            f"| `{r.label}` | {r.protocol.describe()} | {s.shape[0]} | {s.shape[1]} of {r.members[0].generations} | {r.members[0].steps} | {r.run.backend} | {device} |"
+        )  # noqa: E501
+    return io.write_text(markdown, "\n".join(lines) + "\n")
 
 
 def main(argv=None) -> int:
+    interrupts.install()
     ap = argparse.ArgumentParser(
-        prog="python -m cpgjax.report",
-        description=__doc__,
-        formatter_class=argparse.RawDescriptionHelpFormatter,
+        prog="python -m cpgjax.report", description=__doc__.split("\n\n")[0]
     )
-    ap.add_argument("runs", type=Path, help="folder holding one run folder per experiment")
-    ap.add_argument("--out", type=Path, default=None, help="default: RUNS/report")
+    ap.add_argument("paths", type=Path, nargs="+", help="run folders, or folders holding them")
+    ap.add_argument("--out", type=Path, default=None, help="figures (default: FIRST_PATH/report)")
+    ap.add_argument(
+        "--markdown", type=Path, default=None, help="the markdown (default: OUT/results.md)"
+    )  # noqa: E501
     ap.add_argument("--no-sweep", action="store_true", help="skip the noise-robustness sweep")
-    ap.add_argument("--no-render", action="store_true", help="skip rendering the gait")
+    ap.add_argument("--no-render", action="store_true", help="skip rendering the gaits")
     args = ap.parse_args(argv)
-    if not any((args.runs / e / "metrics.csv").exists() for e in FIGURES):
-        print(
-            f"cpgjax.report: error: no finished runs in {args.runs} (expected "
-            f"{', '.join(FIGURES)} subfolders)",
-            file=sys.stderr,
-        )
-        return 2
-    from cpgjax import io
+    from cpgjax import fields, io, replay
 
     try:
-        path = write(
-            args.runs,
-            args.out or args.runs / "report",
-            sweep=not args.no_sweep,
-            render=not args.no_render,
-        )
-    except (io.BadFile, KeyError, TypeError) as e:
-        what = f"a run file lacks {e}" if isinstance(e, KeyError) else str(e)
-        print(f"cpgjax.report: error: {what}", file=sys.stderr)
+        missing = [p for p in args.paths if not p.exists()]
+        if missing:
+            raise io.BadFile(f"{missing[0]} does not exist")
+        if not any(any(p.rglob("metrics.csv")) for p in args.paths):
+            raise io.BadFile(
+                f"no run folders under {', '.join(map(str, args.paths))} (no metrics.csv)"
+            )  # noqa: E501
+        if not args.no_render:
+            replay.headless_gl()
+        path = write(list(args.paths), args.out or args.paths[0] / "report", markdown=args.markdown,
+                     sweep=not args.no_sweep, render=not args.no_render)  # fmt: skip
+    except (io.BadFile, fields.ConfigError, ValueError) as e:
+        print(f"cpgjax.report: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:
         print(f"cpgjax.report: error: {io.os_error_text(e)}", file=sys.stderr)
         return 2
-    except KeyboardInterrupt:
-        print("\ncpgjax.report: interrupted", file=sys.stderr)
-        return 130
+    except (interrupts.Stopped, KeyboardInterrupt) as e:
+        print("\ncpgjax.report: stopped", file=sys.stderr)
+        return getattr(e, "exit_code", 130)
     print(f"report: {path}")
     return 0
 

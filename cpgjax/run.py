@@ -90,10 +90,12 @@ def load_saved(out: Path):
     data = io.read_json(out / CONFIG_FILE)
     if config_lib.is_v1(data):
         found = checkpoints.steps(out / "checkpoints")
-        backend = None
+        backend = None  # the backend its numbers were made on: its checkpoints say, or its summary
         if found:
             fp = checkpoints.read_meta(out / "checkpoints", found[0]).get("fingerprint", {})
             backend = (fp.get("members") or [{}])[0].get("backend")
+        elif (out / "summary.json").exists():
+            backend = io.read_json(out / "summary.json").get("backend")
         from cpgjax import physics
 
         backend = backend or physics.resolve(data.get("backend") or "auto")[0]
@@ -202,7 +204,7 @@ def _main(argv) -> int:
 
     deadline = None if args.budget_minutes is None else time.monotonic() + 60 * args.budget_minutes
     folders = outputs.folders(run, out)
-    fns = [progress.console(enabled=not args.quiet), progress.metrics_csv(folders)]
+    fns = [progress.console(enabled=not args.quiet), progress.metrics_csv([folders])]
     if run.execution.tensorboard:
         fns.append(progress.tensorboard(out / "tensorboard"))
     t0 = time.perf_counter()

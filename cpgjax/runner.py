@@ -10,8 +10,10 @@ cleanly, with a checkpoint, on Ctrl-C or SIGTERM (:mod:`cpgjax.interrupts`), whe
 randomness depends only on ``(seed, generation)``, resuming from any checkpoint ends with
 exactly the results of an uninterrupted run.
 
-Members of different lengths train together while they overlap: each chunk runs the
-members that are not finished yet, in one physics call per generation.
+Several run folders can train as one program (:func:`run_parts`, what a study does):
+each :class:`Part` keeps its own checkpoints and may stand at its own generation and
+have its own length, and every chunk simulates all unfinished parts' episodes together,
+one physics call per generation.
 """
 
 from __future__ import annotations
@@ -34,7 +36,8 @@ from cpgjax.config import Execution, TrainConfig, fingerprint_of
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Event", "Interrupted", "NoCheckpoint", "RunError", "RunResult", "run", "run_group"]
+__all__ = ["Event", "Interrupted", "NoCheckpoint", "Part", "RunError", "RunResult", "run",
+           "run_group", "run_parts"]  # fmt: skip
 
 
 class Interrupted(Exception):
@@ -60,22 +63,40 @@ class RunResult:
 
 
 @dataclasses.dataclass(frozen=True)
+class Part:
+    """One run folder's share of a program: its members and where its checkpoints live."""
+
+    checkpoint_dir: Path
+    members: tuple[TrainConfig, ...]
+    legacy_fingerprint: dict | None = None
+
+    @property
+    def generations(self) -> int:
+        return self.members[0].generations
+
+
+@dataclasses.dataclass(frozen=True)
 class Event:
-    """What the loop tells its progress callbacks (``kind``: start, chunk, checkpoint, end)."""
+    """What the loop tells its progress callbacks.
+
+    ``kind``: ``start``, ``chunk`` (after every chunk, all parts), ``checkpoint`` and
+    ``finished`` (one part: ``part`` is its index, the arrays are its members'), ``end``.
+    """
 
     kind: str
-    done: int  # generations done (of the longest member)
-    total: int  # generations of the longest member
+    done: int  # generations done: of the part, or summed over the parts
+    total: int  # generations asked for: of the part, or summed over the parts
     members: tuple[TrainConfig, ...]
     seeds: list[int]
-    best: np.ndarray  # [M, S, done]; NaN past a member's own end
-    mean: np.ndarray  # [M, S, done]
-    wall: np.ndarray  # [done] seconds since the start
+    best: np.ndarray  # [M, S, G] so far (a chunk event: the last generation's only)
+    mean: np.ndarray  # [M, S, G]
+    wall: np.ndarray  # [G] seconds since the part started
     rate: float = 0.0  # env steps per second of the last chunk
-    env_steps: np.ndarray | None = None  # [M, done] cumulative env steps per seed
+    env_steps: np.ndarray | None = None  # [M, G] cumulative env steps per seed
+    part: int | None = None
 
     def member_done(self, i: int) -> int:
-        return min(self.done, self.members[i].generations)
+        return min(self.best.shape[-1], self.members[i].generations)
 
 
 ProgressFn = Callable[[Event], None]
@@ -93,10 +114,40 @@ def run(config: TrainConfig, seeds, checkpoint_dir: Path, **kw) -> RunResult:
     return run_group([config], seeds, checkpoint_dir, **kw)[0]
 
 
-def run_group(
-    configs,
+def run_group(configs, seeds, checkpoint_dir: Path, *, legacy_fingerprint=None, **kw):
+    """Train several members together, one checkpoint folder for all (see :func:`run_parts`).
+
+    Returns one :class:`RunResult` per member, in order.
+    """
+    part = Part(checkpoint_dir, tuple(configs), legacy_fingerprint)
+    return run_parts([part], seeds, **kw)[0]
+
+
+class _Track:
+    """The loop's record of one part: its state, history and where it stands."""
+
+    def __init__(self, part: Part, index: int, first: int):
+        self.part, self.index, self.first = part, index, first  # members first..first+M-1
+        m = len(part.members)
+        self.state = None
+        self.best = np.zeros((m, 0, 0), np.float32)
+        self.mean = np.zeros((m, 0, 0), np.float32)
+        self.wall = np.zeros((0,), np.float64)
+        self.chunks = 0
+        self.t0 = 0.0
+
+    @property
+    def done(self) -> int:
+        return self.best.shape[-1]
+
+    @property
+    def unfinished(self) -> bool:
+        return self.done < self.part.generations
+
+
+def run_parts(
+    parts: list[Part],
     seeds,
-    checkpoint_dir: Path,
     *,
     execution: Execution = Execution(),
     resume: bool = False,
@@ -104,169 +155,204 @@ def run_group(
     should_stop: Callable[[], str | None] | None = None,
     stop_after: int | None = None,
     on_ready: Callable[[], None] | None = None,
-    legacy_fingerprint: dict | None = None,
-) -> list[RunResult]:
-    """Train several members together (:func:`cpgjax.trainer.make_group`), resumably.
+    on_finished: Callable[[int, list[RunResult]], None] | None = None,
+) -> list[list[RunResult]]:
+    """Train every part's members together, each part resumable on its own.
 
-    One checkpoint folder holds the whole group.  The seeds are split over this run's
-    processes (:mod:`cpgjax.distributed`) and each process's block over
-    ``execution.devices`` local devices (default: all; one for host-callback backends).
-    ``resume`` continues from the newest valid checkpoint (from generation 0 when none
-    was written yet).  ``on_ready()`` is called once the checkpoint is verified, before any
-    work (the CLI writes its config there: a refused resume changes nothing on disk).
-    Returns one :class:`RunResult` per member, in order.
+    All members share episode length, backend and body, and the seeds.  The seeds are
+    split over this run's processes (:mod:`cpgjax.distributed`) and each process's block
+    over ``execution.devices`` local devices (default: all; one for host-callback
+    backends).  ``resume`` continues each part from its newest valid checkpoint (from
+    generation 0 where none was written yet).  ``on_ready()`` is called once every
+    checkpoint is verified, before any work (the CLI writes its config there: a refused
+    resume changes nothing on disk); ``on_finished(index, results)`` as soon as a part is
+    done.  ``stop_after`` (generations) stops every part there (tests).  Returns one list
+    of :class:`RunResult` per part.
     """
     seeds = [int(s) for s in seeds]
-    configs = tuple(configs)
-    trainer_lib.check_group(configs, same_generations=False)
+    members = tuple(m for p in parts for m in p.members)
+    trainer_lib.check_group(members, same_generations=False)
+    for p in parts:
+        trainer_lib.check_group(p.members)
     block = distributed.local_block(len(seeds))
     local = np.asarray(seeds[block])
     devices = execution.devices
-    if physics.ENGINES[configs[0].backend].host_callback:
+    if physics.ENGINES[members[0].backend].host_callback:
         if devices not in (None, 1):
             raise RunError(
-                f"devices={devices} shards seeds over devices, which the {configs[0].backend} "
+                f"devices={devices} shards seeds over devices, which the {members[0].backend} "
                 "backend does not use: it simulates each generation in one host call (every "
                 "core, or one GPU); allowed: devices=1"
             )
         devices = 1
     devs = distributed.devices_for(len(local), devices)
-    lengths = np.array([c.generations for c in configs])
-    total = int(lengths.max())
-    fp = fingerprint_of(configs, seeds)
     groups: dict[tuple[int, ...], trainer_lib.Group] = {}
 
     def group(active: tuple[int, ...]) -> trainer_lib.Group:
         if active not in groups:
-            groups[active] = trainer_lib.make_group([configs[i] for i in active])
+            groups[active] = trainer_lib.make_group([members[i] for i in active])
         return groups[active]
 
-    everyone = tuple(range(len(configs)))
-    full = group(everyone)
-    m, s = len(configs), len(seeds)
-    best = np.zeros((m, s, 0), np.float32)
-    mean = np.zeros((m, s, 0), np.float32)
-    wall = np.zeros((0,), np.float64)
-    state = None
-    if resume:
-        abstract = jax.eval_shape(full.init_keys, trainer_lib.seed_keys(seeds))
-        try:
-            state, hist, _ = checkpoints.load(checkpoint_dir, abstract, fp, legacy_fingerprint)
-        except NoCheckpoint as e:
-            if distributed.is_main():
-                print(f"cpgjax: {e}; starting from generation 0", flush=True)
-        else:
-            state = jax.tree_util.tree_map(lambda x: x[block], state)
-            best, mean, wall = hist["best"], hist["mean"], hist["wall"]
-            if best.shape[-1] > total:
-                raise RunError(
-                    f"checkpoint in {checkpoint_dir} is at generation {best.shape[-1]}, past "
-                    f"the requested {total}; allowed: --generations >= {best.shape[-1]}"
-                )
+    tracks, first = [], 0
+    for i, p in enumerate(parts):
+        tracks.append(_Track(p, i, first))
+        first += len(p.members)
+    s = len(seeds)
+    for t in tracks:
+        t.best = np.zeros((len(t.part.members), s, 0), np.float32)
+        t.mean = np.zeros_like(t.best)
+        own = group(tuple(range(t.first, t.first + len(t.part.members))))
+        if resume:
+            t.state = _resume(t, own, seeds, block)
     if on_ready is not None:
         on_ready()
-    if state is None:
-        state = full.init(local)
-    state = list(distributed.shard_seeds(state, devs))
-    done = best.shape[-1]
-    offset = float(wall[-1]) if len(wall) else 0.0
-    steps = [env_steps(c, a, total) for c, a in zip(configs, full.algorithms, strict=True)]
+    for t in tracks:
+        if t.state is None:
+            t.state = group(tuple(range(t.first, t.first + len(t.part.members)))).init(local)
+        t.state = list(distributed.shard_seeds(t.state, devs))
+    algorithms = group(tuple(range(len(members)))).algorithms
+    total = sum(t.part.generations for t in tracks)
 
-    def event(kind: str, rate: float = 0.0) -> Event:
-        return Event(
-            kind, done, total, configs, seeds, best, mean, wall, rate,
-            np.stack([x[:done] for x in steps]),
+    def report(kind: str, t: _Track | None = None, rate: float = 0.0) -> None:
+        if progress_fn is None or not distributed.is_main():
+            return
+        if t is None:  # every member's best of its last generation so far
+            done = sum(x.done for x in tracks)
+            last = np.concatenate(
+                [
+                    x.best[:, :, -1:] if x.done else np.full((*x.best.shape[:2], 1), np.nan)
+                    for x in tracks
+                ]
+            )
+            progress_fn(Event(kind, done, total, members, seeds, last, last, np.zeros(1), rate))
+            return
+        g = t.done
+        steps = np.stack(
+            [env_steps(m, algorithms[t.first + j], g) for j, m in enumerate(t.part.members)]
+        )
+        progress_fn(
+            Event(kind, g, t.part.generations, t.part.members, seeds, t.best, t.mean, t.wall,
+                  rate, steps, t.index)
         )  # fmt: skip
 
-    def report(kind: str, rate: float = 0.0) -> None:
-        if progress_fn is not None and distributed.is_main():
-            progress_fn(event(kind, rate))
-
-    def checkpoint() -> None:
-        meta = {"generation": int(done), "fingerprint": fp}
-        everything = distributed.gather(tuple(state))
+    def checkpoint(t: _Track) -> None:
+        fp = fingerprint_of(t.part.members, seeds)
+        meta = {"generation": int(t.done), "fingerprint": fp}
+        everything = distributed.gather(tuple(t.state))
         if distributed.is_main():
-            checkpoints.save(
-                checkpoint_dir, everything, {"best": best, "mean": mean, "wall": wall}, meta
-            )
-        distributed.barrier(f"checkpoint-{done}")
-        report("checkpoint")
+            hist = {"best": t.best, "mean": t.mean, "wall": t.wall}
+            checkpoints.save(t.part.checkpoint_dir, everything, hist, meta)
+        distributed.barrier(f"checkpoint-{t.index}-{t.done}")
+        report("checkpoint", t)
+
+    results: list[list[RunResult] | None] = [None] * len(parts)
+
+    def finish(t: _Track) -> None:
+        best_params = distributed.gather(group(_indices(t)).best(tuple(t.state)))
+        out = []
+        for j, m in enumerate(t.part.members):
+            steps = env_steps(m, algorithms[t.first + j], t.done)
+            out.append(
+                RunResult(m, seeds, t.best[j], t.mean[j], t.wall, steps, best_params[j], t.state[j])
+            )  # noqa: E501
+        results[t.index] = out
+        report("finished", t)
+        if on_finished is not None and distributed.is_main():
+            on_finished(t.index, out)
 
     report("start")
-    t0 = time.perf_counter()
-    chunks = 0
+    start = time.perf_counter()
+    for t in tracks:
+        t.t0 = start - (float(t.wall[-1]) if len(t.wall) else 0.0)
+        if not t.unfinished:
+            finish(t)
     warned: set = set()
     with interrupts.handled():
-        while done < total:
-            active = tuple(i for i in everyone if lengths[i] > done)
-            n = min(execution.chunk, int(lengths[list(active)].min()) - done)
+        while any(t.unfinished for t in tracks):
+            active = [t for t in tracks if t.unfinished]
+            n = min([execution.chunk] + [t.part.generations - t.done for t in active])
             if stop_after is not None:
-                n = min(n, max(stop_after - done, 1))
+                n = min(n, max(stop_after - min(t.done for t in active), 1))
+            idx = tuple(i for t in active for i in _indices(t))
+            states = tuple(st for t in active for st in t.state)
             t_start = time.perf_counter()
-            new, ms = group(active).run_chunk(tuple(state[i] for i in active), n)
-            for i, st in zip(active, new, strict=True):
-                state[i] = st
+            new, ms = group(idx).run_chunk(states, n)
             ms = [distributed.gather(trainer_lib.metrics_to_numpy(x)) for x in ms]
             t_end = time.perf_counter()
-            chunk_best = np.full((m, s, n), np.nan, np.float32)
-            chunk_mean = np.full((m, s, n), np.nan, np.float32)
-            for i, x in zip(active, ms, strict=True):
-                chunk_best[i], chunk_mean[i] = x["best"], x["mean"]
-            best = np.concatenate([best, chunk_best], axis=-1)
-            mean = np.concatenate([mean, chunk_mean], axis=-1)
-            wall = np.concatenate([wall, np.linspace(t_start, t_end, n + 1)[1:] - t0 + offset])
-            done += n
-            chunks += 1
-            _warn_dead(
-                configs, active, ms, [seeds[block][j] for j in range(len(local))], done, n, warned
-            )
-            episodes = sum(full.algorithms[i].evaluations_per_step for i in active)
-            rate = n * episodes * configs[0].steps * s / max(t_end - t_start, 1e-9)
-            report("chunk", rate)
+            k = 0
+            for t in active:
+                mm = len(t.part.members)
+                t.state = list(new[k : k + mm])
+                t.best = np.concatenate([t.best, np.stack([x["best"] for x in ms[k : k + mm]])], -1)
+                t.mean = np.concatenate([t.mean, np.stack([x["mean"] for x in ms[k : k + mm]])], -1)
+                t.wall = np.concatenate([t.wall, np.linspace(t_start, t_end, n + 1)[1:] - t.t0])
+                t.chunks += 1
+                _warn_dead(t, ms[k : k + mm], list(local), n, warned)
+                k += mm
+            episodes = sum(algorithms[i].evaluations_per_step for i in idx)
+            rate = n * episodes * members[0].steps * s / max(t_end - t_start, 1e-9)
+            report("chunk", rate=rate)
             stop = interrupts.requested() or (should_stop() if should_stop else None)
-            if stop_after is not None and done >= stop_after and done < total:
+            if stop_after is not None and any(
+                t.done >= stop_after and t.unfinished for t in active
+            ):
                 stop = stop or "stop_after"
-            if done >= total or chunks % execution.checkpoint_every == 0 or stop:
-                checkpoint()
-            if stop and done < total:
+            for t in active:
+                if not t.unfinished or t.chunks % execution.checkpoint_every == 0 or stop:
+                    checkpoint(t)
+                if not t.unfinished:
+                    finish(t)
+            if stop and any(t.unfinished for t in tracks):
+                where = ", ".join(
+                    f"{t.done} of {t.part.generations}" for t in tracks if t.unfinished
+                )
                 raise Interrupted(
-                    f"stopped at generation {done} of {total} ({_why(stop)}); checkpoint saved",
+                    f"stopped at generation {where} ({_why(stop)}); checkpoint saved",
                     stop if stop in interrupts.SIGNALS else None,
                 )
-    best_params = distributed.gather(full.best(tuple(state)))
     report("end")
-    results = []
-    for i, c in enumerate(configs):
-        g = c.generations
-        results.append(
-            RunResult(
-                c,
-                seeds,
-                best[i, :, :g],
-                mean[i, :, :g],
-                wall[:g],
-                steps[i][:g],
-                best_params[i],
-                state[i],
-            )
-        )
     return results
+
+
+def _indices(t: _Track) -> tuple[int, ...]:
+    return tuple(range(t.first, t.first + len(t.part.members)))
+
+
+def _resume(t: _Track, own: trainer_lib.Group, seeds, block):
+    """The part's state from its newest valid checkpoint (None where none exists)."""
+    abstract = jax.eval_shape(own.init_keys, trainer_lib.seed_keys(seeds))
+    fp = fingerprint_of(t.part.members, seeds)
+    directory = t.part.checkpoint_dir
+    try:
+        state, hist, _ = checkpoints.load(directory, abstract, fp, t.part.legacy_fingerprint)
+    except NoCheckpoint as e:
+        if distributed.is_main():
+            print(f"cpgjax: {e}; starting from generation 0", flush=True)
+        return None
+    t.best, t.mean, t.wall = hist["best"], hist["mean"], hist["wall"]
+    if t.done > t.part.generations:
+        raise RunError(
+            f"checkpoint in {directory} is at generation {t.done}, past the requested "
+            f"{t.part.generations}; allowed: --generations >= {t.done}"
+        )
+    return jax.tree_util.tree_map(lambda x: x[block], state)
 
 
 def _why(stop: str) -> str:
     return {"SIGINT": "Ctrl-C", "SIGTERM": "SIGTERM", "stop_after": "as asked"}.get(stop, stop)
 
 
-def _warn_dead(configs, active, ms, local_seeds, done, n, warned) -> None:
-    for i, x in zip(active, ms, strict=True):
+def _warn_dead(t: _Track, ms, local_seeds, n: int, warned: set) -> None:
+    for j, x in enumerate(ms):
         dead = np.flatnonzero(np.all(np.isnan(x["best"]), axis=-1))
-        if len(dead) and i not in warned:
-            warned.add(i)
+        key = (t.index, j)
+        if len(dead) and key not in warned:
+            warned.add(key)
             log.warning(
                 "%s: every episode of seed(s) %s returned NaN in generations %d-%d "
                 "(diverged physics or non-finite parameters); those seeds cannot recover",
-                configs[i].label,
-                [local_seeds[j] for j in dead],
-                done - n + 1,
-                done,
+                t.part.members[j].label,
+                [int(local_seeds[i]) for i in dead],
+                t.done - n + 1,
+                t.done,
             )

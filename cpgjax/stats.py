@@ -36,3 +36,20 @@ def summary(x) -> dict:
         "ci95": float(ci95(x)),
         "n": int(len(ok)),
     }
+
+
+def difference(a, b) -> dict:
+    """``{"mean", "ci95", "n"}`` of ``mean(a) - mean(b)`` over the finite values of two
+    independent samples (Welch's t-interval); NaN half-width with fewer than two of either."""
+    a, b = (np.asarray(x, float) for x in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    n = (len(a), len(b))
+    if min(n) < 2:
+        mean = float(a.mean() - b.mean()) if min(n) else float("nan")
+        return {"mean": mean, "ci95": float("nan"), "n": list(n)}
+    va, vb = a.var(ddof=1) / n[0], b.var(ddof=1) / n[1]
+    se = np.sqrt(va + vb)
+    with np.errstate(invalid="ignore", divide="ignore"):
+        df = (va + vb) ** 2 / (va**2 / (n[0] - 1) + vb**2 / (n[1] - 1))
+    half = float(stats.t.ppf(0.975, df) * se) if se > 0 else 0.0
+    return {"mean": float(a.mean() - b.mean()), "ci95": half, "n": list(n)}

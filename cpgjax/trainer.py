@@ -42,12 +42,16 @@ def build_algorithm(config: TrainConfig) -> Algorithm:
     """The configured strategy (:mod:`cpgjax.algorithms.registry`); the trainer evaluates."""
     ec = config.eval_config
     own_sets = config.protocol.cpg_assignment == "individual" and len(ec.cpg_sets) > 1
+    p = config.protocol
     build = registry.Build(
-        init_theta=functools.partial(evaluate.init_theta, config=ec),
+        init_theta=functools.partial(evaluate.init_theta, config=ec, clamp=p.initial_clamp),
         project=functools.partial(evaluate.project, ec),
         n_sets=len(ec.cpg_sets) if own_sets else 0,
         dim=evaluate.dim(ec),
-        protocol=config.protocol,
+        protocol=p,
+        signal_tail=functools.partial(evaluate.signal_tail, ec)
+        if p.delay_line == "carried"
+        else None,
     )
     return registry.get(config.strategy).make(config.settings, build)
 

@@ -17,7 +17,6 @@ def resumes_exactly(tmp_path):
     from cpgjax import runner
 
     def check(configs, stop_after, **kw):
-        kw = dict(progress=False, **kw)
         whole = runner.run_group(configs, [0], tmp_path / "whole", **kw)
         with pytest.raises(runner.Interrupted):
             runner.run_group(configs, [0], tmp_path / "cut", stop_after=stop_after, **kw)

@@ -2,6 +2,7 @@
 
 import gymnasium as gym
 import jax
+import mujoco
 import numpy as np
 import pytest
 
@@ -79,14 +80,56 @@ def test_gpu_engines_equal_gymnasium_in_float32(reference, backend):
         )
     if backend == "warp":
         pytest.importorskip("warp")
-    if morph.name == "ant":
-        pytest.xfail(
-            "MJX and MJWarp agree with each other but not with the C engine once Ant's legs "
-            "touch the floor (docs/morphologies.md)"
-        )
+    if morph.name == "ant":  # refused: test_gpu_engines_refuse_ant
+        pytest.skip("MJX and MJWarp refuse Ant (docs/morphologies.md)")
     ret, terms = physics.episode_outcome(acts, qp, qv, morph=morph, backend=backend)
     np.testing.assert_allclose(np.asarray(ret), gym_ret, rtol=2e-5, atol=1e-4)
     np.testing.assert_array_equal(np.asarray(terms.steps), gym_steps)
+
+
+@pytest.mark.parametrize("backend", ["mjx", "warp"])
+def test_gpu_engines_refuse_ant(backend):
+    # MJX and MJWarp integrate Ant's free joint with plain RK4 and orient steep capsules'
+    # friction pyramids otherwise than MuJoCo C: a one-line refusal before any compilation
+    if backend == "warp":
+        pytest.importorskip("warp")
+    morph = morphologies.ANT
+    acts, qp, qv = np.zeros((1, 2, 8), np.float32), *physics.reset_state(jax.random.key(0), morph)
+    with pytest.raises(ValueError) as e:
+        physics.episode_outcome(acts, qp[None], qv[None], morph=morph, backend=backend)
+    msg = str(e.value)
+    assert "\n" not in msg and msg.startswith(f"backend {backend!r} cannot simulate ant")
+    assert "RK4 on the free joint 'root'" in msg and "Munthe-Kaas" in msg
+    assert "pyramidal friction cones on 12 capsule-plane pair(s)" in msg
+    assert msg.endswith("use backend 'mujoco' (docs/morphologies.md)")
+
+
+def _capsule_over_plane(joints="<freejoint/>", fromto="0 0 0 0.2 0.2 -0.5", opt='integrator="RK4"'):
+    return mujoco.MjModel.from_xml_string(
+        f'<mujoco><option {opt}/><worldbody><geom type="plane" size="5 5 1"/>'
+        f'<body pos="0 0 1">{joints}<geom type="capsule" size="0.08" fromto="{fromto}"/>'
+        "</body></worldbody></mujoco>"
+    )
+
+
+def test_gpu_engine_gaps_name_only_what_differs():
+    def gaps(*args, **kwargs):
+        m = _capsule_over_plane(*args, **kwargs)
+        return [g.split(" (")[0] for g in physics.gpu_engine_gaps(m, "mjx")]
+
+    rk4 = "RK4 on the free joint '#0'"
+    cones = "pyramidal friction cones on 1 capsule-plane pair(s) such as '#0'/'#1'"
+    assert gaps() == [rk4, cones]
+    assert gaps(opt='integrator="Euler"') == [cones]
+    assert gaps(opt='integrator="RK4" cone="elliptic"') == [rk4]  # a round cone: any frame
+    along_x = "0 0 0 0.2 0 -0.5"
+    assert gaps('<joint type="hinge" axis="0 0 1"/>', along_x) == [cones]  # it can turn
+    # kept in the x-z plane the pyramid is the same in either frame (Walker2d, Half Cheetah)
+    planar = '<joint type="slide" axis="1 0 0"/><joint type="hinge" axis="0 1 0"/>'
+    assert gaps(planar, along_x) == []
+    assert gaps(planar) == [cones]  # leaning out of it
+    for morph in (morphologies.HALF_CHEETAH, morphologies.WALKER2D):
+        assert physics.gpu_engine_gaps(morph.model(), "warp") == []
 
 
 def test_morphology_experiments_train_and_record_their_body():

@@ -2,14 +2,16 @@ import jax
 import numpy as np
 import pytest
 
-from cpgjax import runner, trainer
-from cpgjax.algorithms import ea
+from cpgjax import checkpoints, experiments, runner, trainer
+from cpgjax.algorithms import ea, pibb
+from cpgjax.config import Execution
 
 STEPS = 40
 
 
 def cfg(alg="ea", exp="alternating_noisy", gens=6, **kw):
-    return trainer.TrainConfig(exp, alg, generations=gens, steps=STEPS, backend="mujoco", **kw)
+    kw = dict(generations=gens, steps=STEPS, backend="mujoco") | kw
+    return experiments.get(exp).config(alg, **kw)
 
 
 @pytest.mark.parametrize("alg", ["ea", "pibb"])
@@ -62,13 +64,9 @@ def test_seed_batch_matches_single_seed():
 @pytest.mark.parametrize("alg", ["ea", "pibb"])
 def test_learning_on_half_cheetah(alg):
     # fixed seeds, deterministic: improvement of the best over a short run on real physics
-    c = trainer.TrainConfig(
-        "nominal",
-        alg,
-        generations=25,
-        steps=100,
-        backend="mujoco",
-        ea=ea.EAConfig(mutation_sigma=0.05),
+    settings = ea.EAConfig(mutation_sigma=0.05) if alg == "ea" else None
+    c = experiments.get("nominal").config(
+        alg, generations=25, steps=100, backend="mujoco", settings=settings
     )
     _, m = trainer.make_train(c).train([0, 1])
     best = np.asarray(m.best)
@@ -77,10 +75,11 @@ def test_learning_on_half_cheetah(alg):
 
 def test_resume_equals_uninterrupted(tmp_path):
     c = cfg("ea", gens=7)
-    whole = runner.run(c, [0, 1], tmp_path / "a", chunk=3, progress=False)
+    ex = Execution(chunk=3)
+    whole = runner.run(c, [0, 1], tmp_path / "a", execution=ex)
     with pytest.raises(runner.Interrupted):
-        runner.run(c, [0, 1], tmp_path / "b", chunk=3, progress=False, stop_after=4)
-    resumed = runner.run(c, [0, 1], tmp_path / "b", chunk=3, progress=False, resume=True)
+        runner.run(c, [0, 1], tmp_path / "b", execution=ex, stop_after=4)
+    resumed = runner.run(c, [0, 1], tmp_path / "b", execution=ex, resume=True)
     np.testing.assert_array_equal(whole.best, resumed.best)
     np.testing.assert_array_equal(whole.mean, resumed.mean)
     np.testing.assert_array_equal(whole.best_params, resumed.best_params)
@@ -89,33 +88,30 @@ def test_resume_equals_uninterrupted(tmp_path):
 
 def test_checkpoint_from_another_config_and_corruption(tmp_path):
     c = cfg("pibb", gens=2)
-    runner.run(c, [0], tmp_path / "ck", progress=False)
+    runner.run(c, [0], tmp_path / "ck")
+    other = cfg("pibb", gens=2, settings=pibb.PIBBConfig(sigma0=0.1))
+    with pytest.raises(runner.RunError, match=r"another configuration \(members\[0\].settings.sigma0"):
+        runner.run(other, [0], tmp_path / "ck", resume=True)
     with pytest.raises(runner.RunError, match="another configuration"):
-        runner.run(
-            cfg("pibb", gens=2, pibb=trainer.pibb.PIBBConfig(sigma0=0.1)),
-            [0],
-            tmp_path / "ck",
-            progress=False,
-            resume=True,
-        )
-    with pytest.raises(runner.RunError, match="another configuration"):
-        runner.run(c, [0, 1], tmp_path / "ck", progress=False, resume=True)
+        runner.run(c, [0, 1], tmp_path / "ck", resume=True)
     with pytest.raises(runner.NoCheckpoint, match="no checkpoint"):
-        runner.load_checkpoint(tmp_path / "missing", None, {})
+        checkpoints.load(tmp_path / "missing", None, {})
     for f in (tmp_path / "ck").rglob("*"):
         if f.is_file() and f.stat().st_size > 0:
             f.write_bytes(b"\x00garbage")
     with pytest.raises(runner.RunError, match="damaged|unreadable"):
-        runner.run(c, [0], tmp_path / "ck", progress=False, resume=True)
+        runner.run(c, [0], tmp_path / "ck", resume=True)
 
 
 def test_bad_train_config():
     with pytest.raises(ValueError, match="unknown experiment 'walk'; allowed: nominal_fixed"):
-        trainer.TrainConfig("walk")
+        experiments.get("walk")
     with pytest.raises(ValueError, match="unknown algorithm 'cma'"):
-        trainer.TrainConfig("nominal", "cma")
-    with pytest.raises(ValueError, match="generations=0"):
-        trainer.TrainConfig("nominal", generations=0)
+        experiments.get("nominal").config("cma")
+    with pytest.raises(ValueError, match="generations=0 is out of range; allowed: 1..1,000,000"):
+        experiments.get("nominal").config(generations=0)
+    with pytest.raises(ValueError, match="settings='PIBBConfig' is of the wrong type"):
+        experiments.get("nominal").config("ea", settings=pibb.PIBBConfig())
 
 
 def test_group_equals_each_member_alone():
@@ -153,15 +149,15 @@ def test_group_evaluates_every_members_first_population_in_one_call(monkeypatch)
 
 def test_group_resume_equals_uninterrupted(tmp_path, resumes_exactly):
     members = [cfg("ea", gens=5), cfg("pibb", "nominal", gens=5)]
-    resumes_exactly(members, 3, chunk=2)
+    resumes_exactly(members, 3, execution=Execution(chunk=2))
     with pytest.raises(runner.RunError, match="another configuration"):
-        runner.run_group(members[::-1], [0], tmp_path / "cut", progress=False, resume=True)
+        runner.run_group(members[::-1], [0], tmp_path / "cut", resume=True)
 
 
 def test_bad_group():
     with pytest.raises(ValueError, match="at least one configuration"):
         trainer.make_group([])
     with pytest.raises(ValueError, match="steps=20 of nominal/pibb differs from 40"):
-        trainer.make_group([cfg("ea"), trainer.TrainConfig("nominal", "pibb", 6, 20, "mujoco")])
-    with pytest.raises(ValueError, match="generations=3 of nominal/ea differs from 6"):
-        trainer.make_group([cfg("ea"), cfg("ea", "nominal", gens=3)])
+        trainer.make_group([cfg("ea"), cfg("pibb", "nominal", steps=20)])
+    with pytest.raises(ValueError, match="train\\(\\) needs members of one length"):
+        trainer.make_group([cfg("ea"), cfg("ea", "nominal", gens=3)]).train([0])

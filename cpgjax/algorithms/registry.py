@@ -58,7 +58,25 @@ class Strategy:
 
 
 def _ea(settings: ea.EAConfig, b: Build) -> Algorithm:
-    return ea.make(settings, b.init_theta, project=b.project, n_sets=b.n_sets)
+    p = b.protocol
+    switches = {}
+    if p is not None:  # the protocol's EA switches (cpgjax.config.Protocol)
+        switches = dict(
+            selection=p.selection,
+            selection_values=p.selection_values,
+            mutation_draw=p.mutation_draw,
+        )
+    return ea.make(
+        settings, b.init_theta, project=b.project, n_sets=b.n_sets, signal_tail=b.signal_tail,
+        **switches,
+    )  # fmt: skip
+
+
+def _ea_init_evaluations(settings: ea.EAConfig, protocol) -> int:
+    """The EA evaluates its initial population once, unless each generation re-evaluates it
+    before selecting (the authors' "fresh" selection values)."""
+    fresh = protocol is not None and protocol.selection_values == "fresh"
+    return 0 if fresh else settings.pop_size
 
 
 def _pibb(settings: pibb.PIBBConfig, b: Build) -> Algorithm:
@@ -91,9 +109,7 @@ def unregister(name: str) -> None:
     STRATEGIES.pop(name, None)
 
 
-register(
-    Strategy("ea", "Evolutionary (Algorithm 1)", ea.EAConfig, _ea, True, lambda s, p: s.pop_size)
-)
+register(Strategy("ea", "Evolutionary (Algorithm 1)", ea.EAConfig, _ea, True, _ea_init_evaluations))
 register(Strategy("pibb", "RL-PI$^{BB}$", pibb.PIBBConfig, _pibb))
 for _name, _label, _settings in (
     ("open_es", "OpenAI-ES (evosax)", evosax_es.OpenESConfig),

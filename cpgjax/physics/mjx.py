@@ -12,6 +12,8 @@ condition and cap: the same function, bit for bit (a test checks), without the i
 iterations.  The swap is made only on the mujoco-mjx versions it was tested on.
 
 A simulation that produces a non-finite position or velocity returns NaN.
+A model whose physics MJX computes otherwise than MuJoCo C (Ant) is refused
+(:func:`cpgjax.physics.gpu_engine_gaps`).
 """
 
 from __future__ import annotations
@@ -25,7 +27,13 @@ import logging
 import jax
 import jax.numpy as jnp
 
-from cpgjax.physics import EngineOptions, MJXOptions, Morphology, counted_terms
+from cpgjax.physics import (
+    EngineOptions,
+    MJXOptions,
+    Morphology,
+    counted_terms,
+    refuse_gpu_gaps,
+)
 
 with contextlib.redirect_stdout(io.StringIO()):  # mjx prints when the optional warp is absent
     from mujoco import mjx
@@ -103,7 +111,12 @@ def while_linesearch(enabled: bool = True):
 
 
 def model(morph: Morphology, options: MJXOptions = MJXOptions()):
-    """The MJX model of a morphology under ``options`` and the current precision."""
+    """The MJX model of a morphology under ``options`` and the current precision.
+
+    ValueError for a model MJX computes otherwise than MuJoCo C (Ant: see
+    :func:`cpgjax.physics.gpu_engine_gaps`).
+    """
+    refuse_gpu_gaps(morph, "mjx")
     o = options
     return _put_model(morph, bool(jax.config.jax_enable_x64), o.iterations, o.ls_iterations)
 

@@ -21,7 +21,9 @@ computes in float32.  Contact and constraint buffers are sized from the model
 (:func:`buffer_sizes`); an overflow, which MJWarp records per world, turns that
 episode into NaN and logs a warning once, so the physics never silently differs from
 the C engine's.  Under ``vmap`` (over seeds, say) the call receives the whole batch,
-as the C engine's callback does.
+as the C engine's callback does.  A model whose physics MJWarp computes otherwise than
+the C engine (Ant) is refused before anything is allocated
+(:func:`cpgjax.physics.gpu_engine_gaps`).
 """
 
 import contextlib
@@ -36,7 +38,14 @@ import mujoco
 import numpy as np
 import warp as wp
 
-from cpgjax.physics import Bound, EngineOptions, Morphology, WarpOptions, counted_terms
+from cpgjax.physics import (
+    Bound,
+    EngineOptions,
+    Morphology,
+    WarpOptions,
+    counted_terms,
+    refuse_gpu_gaps,
+)
 
 wp.config.quiet = True  # no start-up banner or per-module load timings on the terminal
 wp.config.log_level = wp.LOG_WARNING
@@ -474,6 +483,8 @@ def episodes(morph: Morphology, nworld: int, steps: int, device, graph: str) -> 
 
 @functools.cache
 def _callable(morph: Morphology, graph: str):
+    refuse_gpu_gaps(morph, "warp")  # before any MJWarp data exist (Ant: docs/morphologies.md)
+
     def simulate(
         actions: wp.array3d(dtype=wp.float32),
         qpos0: wp.array2d(dtype=wp.float32),

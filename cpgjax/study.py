@@ -1,0 +1,468 @@
+"""Studies: the runs that decide each of the paper's claims, trained as one program per body.
+
+A :class:`Study` is a named list of :class:`StudyRun` values (experiment, strategies,
+protocol reading, body, strategy settings, generations); :data:`STUDIES` holds them all:
+
+- ``paper``: the four experiments x EA and PI^BB (Figs. 5a, 5b, 6, 7);
+- ``noise``: alternating_noisy under the paper's reading, under state noise, under the
+  full authors'-code reading, and under the authors' reading with one switch reverted at
+  a time (is it the noise, or something else, that stalls PI^BB?);
+- ``readings``: the other protocol questions (CPG set per individual, the authors' 1000
+  generations, their fixed-centre mutation);
+- ``strategies``: every registered strategy on nominal and alternating_noisy;
+- ``bodies``: Ant and Walker2d, nominal and alternating_noisy, EA and PI^BB.
+
+``python -m cpgjax.study NAME`` trains every unfinished run of the study: all runs of
+one body (and episode length) as one program, one batched physics call per generation
+(:func:`cpgjax.runner.run_parts`), each run in its own folder
+``OUT/<study>/<backend>/<run>/`` (default ``OUT``: ``results``) with its config.json,
+metrics.csv, and its newest verified checkpoint while unfinished; a finished run gets
+summary.json and its best parameters (no images) and is skipped from then on.
+``--budget-minutes`` stops cleanly with checkpoints; the next call, on this machine or
+another given a copy of the folder, continues exactly.  Runs made on different backends
+live in different folders and never resume one another.  ``--list`` prints each run's
+size in env steps and its projected time here; ``--body`` trains one body only (on a
+host with a GPU and many cores, one program per body can run at once: the C engine on
+the host's cores beside MuJoCo Warp on the GPU).  Scaled-down calls (``--generations``,
+``--steps``, ``--seeds`` other than the study's) go to ``OUT/<study>-<scale>/``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import shutil
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+from cpgjax import interrupts
+from cpgjax.config import PROTOCOLS, Protocol
+
+SEEDS = 10
+"""Seeds of a study's runs (the claims need at least 10; rows under 10 are provisional)."""
+
+THROUGHPUT = {"mujoco": 60_000, "warp": 500_000, "mjx": 25_000}
+"""Env steps per second assumed by ``--list`` when nothing was measured in the study's
+folder (measured: the C engine on a 2-core machine; MuJoCo Warp on one H200 at 1,200
+worlds; MJX on one H100; benchmarks/README.md)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyRun:
+    """One run of a study: what it trains and under which reading."""
+
+    name: str
+    experiment: str
+    strategies: tuple[str, ...] = ("ea", "pibb")
+    protocol: Protocol = Protocol()
+    settings: tuple[tuple[str, Any], ...] = ()  # (strategy, its settings) where not default
+    generations: int | None = None  # None: the experiment's
+    question: str = ""  # what it decides
+
+    def members(self, backend: str, *, generations=None, steps=None) -> tuple:
+        from cpgjax import experiments
+
+        exp = experiments.get(self.experiment)
+        own = dict(self.settings)
+        return tuple(
+            exp.config(
+                s,
+                settings=own.get(s),
+                protocol=self.protocol,
+                generations=generations or self.generations,
+                steps=steps,
+                backend=backend,
+            )
+            for s in self.strategies
+        )
+
+    def body(self) -> str:
+        from cpgjax import experiments
+
+        return experiments.get(self.experiment).morphology
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    name: str
+    description: str
+    runs: tuple[StudyRun, ...]
+
+
+def _authors_but(field: dataclasses.Field) -> StudyRun:
+    paper = getattr(Protocol(), field.name)
+    return StudyRun(
+        f"authors_but_{field.name}",
+        "alternating_noisy",
+        protocol=dataclasses.replace(PROTOCOLS["authors-code"], **{field.name: paper}),
+        question=f"the authors' code with the paper's {field.name} ({paper})",
+    )
+
+
+def _studies() -> dict[str, Study]:
+    from cpgjax.algorithms import ea, registry
+
+    noise = (
+        StudyRun("paper", "alternating_noisy", question="Fig. 7 under the paper's reading"),
+        StudyRun(
+            "state_noise", "alternating_noisy", protocol=Protocol(noise="state"),
+            question="the noise in the oscillator state, fed back (the authors' code)",
+        ),
+        StudyRun(
+            "authors_code", "alternating_noisy", protocol=PROTOCOLS["authors-code"],
+            question="every switch as the authors' code",
+        ),
+        *(_authors_but(f) for f in dataclasses.fields(Protocol)),
+    )  # fmt: skip
+    paper = tuple(
+        StudyRun(e, e, question=f"Fig. {fig}")
+        for e, fig in (
+            ("nominal_fixed", "5a"), ("nominal", "5b"), ("alternating", "6"),
+            ("alternating_noisy", "7"),
+        )
+    )  # fmt: skip
+    readings = (
+        StudyRun(
+            "alternating_individual", "alternating",
+            protocol=Protocol(cpg_assignment="individual"),
+            question="Fig. 6 with a CPG set per individual (the authors' code)",
+        ),
+        StudyRun(
+            "nominal_1000", "nominal", generations=1000,
+            question="Fig. 5b: the authors' EA runs went on to about 1000 generations",
+        ),
+        StudyRun(
+            "fixed_authors_mutation", "nominal_fixed", strategies=("ea",),
+            settings=(("ea", ea.EAConfig(mutation_fraction=0.2, mutation_sigma=0.02)),),
+            question="Fig. 5a with the authors' committed fixed-centre mutation (20 %, 0.02)",
+        ),
+    )  # fmt: skip
+    every = tuple(n for n, s in registry.STRATEGIES.items() if s.available())
+    strategies = tuple(
+        StudyRun(e, e, strategies=every, question=f"every strategy on {e}")
+        for e in ("nominal", "alternating_noisy")
+    )
+    bodies = tuple(
+        StudyRun(e, e, question=f"{e.split('_')[0]}: the paper's future work")
+        for e in ("ant_nominal", "ant_alternating_noisy", "walker2d_nominal",
+                  "walker2d_alternating_noisy")
+    )  # fmt: skip
+    return {
+        s.name: s
+        for s in (
+            Study("paper", "the paper's four experiments, EA and PI^BB", paper),
+            Study("noise", "what stalls PI^BB under noise: the protocol readings", noise),
+            Study("readings", "the other protocol readings", readings),
+            Study("strategies", "every registered strategy as a baseline", strategies),
+            Study("bodies", "Ant and Walker2d", bodies),
+        )
+    }
+
+
+def get(name: str) -> Study:
+    """The named study, or a ValueError listing them."""
+    studies = _studies()
+    if name not in studies:
+        raise ValueError(f"unknown study {name!r}; allowed: {', '.join(studies)}")
+    return studies[name]
+
+
+# -- planning: folders, what is finished, sizes ------------------------------------------
+
+
+@dataclasses.dataclass
+class Planned:
+    """A study run as this call will treat it."""
+
+    run: StudyRun
+    config: Any  # its cpgjax.config.RunConfig
+    folder: Path
+    status: str  # "new", "unfinished at N", "finished"
+    done: int = 0
+
+    @property
+    def env_steps(self) -> int:
+        """Env steps left to train (all seeds, all strategies)."""
+        from cpgjax import runner, trainer
+
+        total = 0
+        for m in self.config.members:
+            alg = trainer.build_algorithm(m)
+            steps = runner.env_steps(m, alg, m.generations)
+            left = steps[-1] - (steps[self.done - 1] if self.done else 0)
+            total += int(left) * self.config.seeds
+        return total
+
+
+def scale_name(study: str, seeds: int, generations, steps, seed: int) -> str:
+    """The study's folder name: its own, or with the scale of a scaled-down call."""
+    parts = [f"{seeds}seeds"] if seeds != SEEDS else []
+    parts += [f"seed{seed}"] if seed else []
+    parts += [f"{generations}gens"] if generations else []
+    parts += [f"{steps}steps"] if steps else []
+    return study if not parts else f"{study}-{'-'.join(parts)}"
+
+
+def plan(study: Study, out: Path, backend: str, reason: str, *, seeds: int = SEEDS, seed: int = 0,
+         generations=None, steps=None, only=None, body=None) -> list[Planned]:  # fmt: skip
+    """Every selected run of ``study`` with its folder and how far it is."""
+    from cpgjax import config as config_lib
+    from cpgjax import run as run_cli
+
+    root = out / scale_name(study.name, seeds, generations, steps, seed) / backend
+    runs = [
+        r for r in study.runs if (not only or r.name in only) and (not body or r.body() == body)
+    ]
+    planned = []
+    for r in runs:
+        members = r.members(backend, generations=generations, steps=steps)
+        cfg = config_lib.RunConfig(
+            name=r.name, members=members, seed=seed, seeds=seeds, backend_reason=reason,
+            execution=config_lib.Execution(window=20),
+        )  # fmt: skip
+        folder = root / r.name
+        status, done = "new", 0
+        if (folder / "config.json").exists():
+            saved = run_cli.load_saved(folder)
+            diff = config_lib.difference(config_lib.fingerprint(saved), config_lib.fingerprint(cfg))
+            if diff:
+                raise ValueError(
+                    f"{folder} holds another configuration ({diff}); move it away or use "
+                    "another --out"
+                )
+            cfg = dataclasses.replace(cfg, legacy_fingerprint=saved.legacy_fingerprint)
+            done = _generations_done(folder)
+            finished = (folder / "summary.json").exists() and done >= members[0].generations
+            status = "finished" if finished else (f"unfinished at {done}" if done else "new")
+        planned.append(Planned(r, cfg, folder, status, done))
+    return planned
+
+
+def _generations_done(folder: Path) -> int:
+    from cpgjax import checkpoints, io, outputs
+
+    found = checkpoints.steps(folder / "checkpoints")
+    if found:
+        return found[0]
+    if (folder / "metrics.csv").exists():
+        cols = io.read_csv(folder / "metrics.csv", dict.fromkeys(outputs.METRICS_COLUMNS, str))
+        return max((int(g) for g in cols["generation"]), default=0)
+    return 0
+
+
+def measured_rate(out: Path, backend: str) -> float | None:
+    """Env steps per second of the finished runs of this backend under ``out`` (their
+    summary.json), or None."""
+    from cpgjax import io
+
+    rates = []
+    for path in out.glob(f"*/{backend}/*/summary.json"):
+        try:
+            s = io.read_json(path)
+            for a in s["algorithms"].values():
+                if a.get("wall_seconds"):
+                    rates.append(len(s["seeds"]) * a["env_steps_per_seed"] / a["wall_seconds"])
+        except (KeyError, TypeError, ValueError):
+            continue
+    return None if not rates else float(sum(rates) / len(rates))
+
+
+# -- training -----------------------------------------------------------------------------
+
+
+def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=None,
+          checkpoint_every=None, echo=print) -> int:  # fmt: skip
+    """Train every unfinished planned run: one program per body and episode length.
+
+    Returns the number of runs finished by this call; raises
+    :class:`cpgjax.runner.Interrupted` when the budget or a signal stops it (checkpoints
+    written).
+    """
+    from cpgjax import config as config_lib
+    from cpgjax import io, outputs, progress, runner
+
+    todo = [p for p in planned if p.status != "finished"]
+    deadline = None if budget_minutes is None else time.monotonic() + 60 * budget_minutes
+    finished = 0
+    programs: dict[tuple, list[Planned]] = {}
+    for p in todo:
+        m = p.config.members[0]
+        programs.setdefault((m.body, m.steps), []).append(p)
+    for (body, steps), group in programs.items():
+        interrupts.check()
+        if deadline is not None and time.monotonic() > deadline:
+            raise runner.Interrupted("the budget is spent; continue with the same command")
+        echo(f"cpgjax.study: {body}, {steps}-step episodes: {len(group)} run(s) in one program")
+        ex = group[0].config.execution
+        ex = dataclasses.replace(
+            ex, **{k: v for k, v in (("chunk", chunk), ("checkpoint_every", checkpoint_every)) if v}
+        )  # noqa: E501
+        for p in group:
+            p.folder.mkdir(parents=True, exist_ok=True)
+            if not (p.folder / "checkpoints").exists() and p.status == "new":
+                _clear(p.folder)
+            io.write_json(p.folder / "config.json", config_lib.to_json(p.config))
+        parts = [
+            runner.Part(p.folder / "checkpoints", p.config.members, p.config.legacy_fingerprint)
+            for p in group
+        ]
+
+        def done(i: int, results, group=group) -> None:
+            nonlocal finished
+            p = group[i]
+            if p.status == "finished":
+                return
+            seconds = float(results[0].wall[-1]) if len(results[0].wall) else 0.0
+            outputs.write_experiment(p.config, p.config.members[0].experiment, p.folder,
+                                     results, seconds, figures=False)  # fmt: skip
+            p.status = "finished"
+            finished += 1
+            echo(f"  finished: {p.folder}")
+
+        fns = [
+            progress.console(f"{body}: {len(group)} runs", enabled=not quiet),
+            progress.metrics_csv([outputs.folders(p.config, p.folder) for p in group]),
+        ]
+        runner.run_parts(
+            parts,
+            group[0].config.seed_list,
+            execution=ex,
+            resume=True,
+            progress_fn=progress.combine(*fns),
+            should_stop=(lambda: "budget" if time.monotonic() > deadline else None)
+            if deadline is not None
+            else None,
+            on_finished=done,
+        )
+    return finished
+
+
+def _clear(folder: Path) -> None:
+    """Empty a new run's folder of what an unfinished first attempt left (never a checkpoint)."""
+    for p in folder.iterdir():
+        if p.name != "checkpoints":
+            p.unlink() if p.is_file() else shutil.rmtree(p)
+
+
+# -- command line -------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+    from cpgjax import physics
+
+    p = argparse.ArgumentParser(prog="python -m cpgjax.study", description=__doc__.split("\n\n")[0])
+    p.add_argument("study", help=f"one of: {', '.join(_studies())}")
+    p.add_argument(
+        "--list", action="store_true", help="print the runs, their size and time; train nothing"
+    )
+    p.add_argument(
+        "--out", type=Path, default=Path("results"), help="where studies live (default: results)"
+    )
+    p.add_argument("--seeds", type=int, default=SEEDS, help=f"seeds per run (default: {SEEDS})")
+    p.add_argument("--seed", type=int, default=0, help="first seed (default: 0)")
+    p.add_argument(
+        "--backend", choices=list(physics.BACKENDS), default="auto", help="default: auto"
+    )
+    p.add_argument("--only", default=None, help="comma-separated run names of the study")
+    p.add_argument("--body", default=None, help="train only the runs of this body")
+    p.add_argument("--generations", type=int, default=None, help="scaled down: generations per run")
+    p.add_argument("--steps", type=int, default=None, help="scaled down: episode length")
+    p.add_argument(
+        "--budget-minutes", type=float, default=None, help="stop cleanly after this long"
+    )
+    p.add_argument(
+        "--chunk", type=int, default=None, help="generations per compiled call (default: 10)"
+    )
+    p.add_argument(
+        "--checkpoint-every", type=int, default=None, help="chunks between checkpoints (default: 5)"
+    )  # noqa: E501
+    p.add_argument("--quiet", action="store_true", help="no progress bars")
+    return p
+
+
+def _check(args) -> None:
+    from cpgjax import config, fields
+
+    fields.check_range("--seeds", args.seeds, low=1, high=1_000_000)
+    fields.check_range("--seed", args.seed, low=0, high=config.SEED_LIMIT - args.seeds)
+    for name, high in (
+        ("generations", config.MAX_GENERATIONS),
+        ("steps", config.MAX_STEPS),
+        ("chunk", config.MAX_GENERATIONS),
+        ("checkpoint_every", config.MAX_GENERATIONS),
+    ):  # noqa: E501
+        v = getattr(args, name)
+        if v is not None:
+            fields.check_range("--" + name.replace("_", "-"), v, low=1, high=high)
+    if args.budget_minutes is not None:
+        fields.check_range(
+            "--budget-minutes", args.budget_minutes, low=0.0, high=1e6, low_open=True
+        )
+
+
+def list_runs(planned: list[Planned], rate: float, measured: bool, echo=print) -> None:
+    """The table of ``--list``."""
+    how = "measured here" if measured else "assumed (nothing measured in this folder yet)"
+    echo(f"{'run':28} {'status':18} {'env steps left':>15} {'time here':>10}")
+    total = 0
+    for p in planned:
+        n = 0 if p.status == "finished" else p.env_steps
+        total += n
+        echo(f"{p.run.name:28} {p.status:18} {n:15,} {_hours(n / rate):>10}")
+    echo(f"{'all':28} {'':18} {total:15,} {_hours(total / rate):>10}")
+    echo(f"(at {rate:,.0f} env steps/s, {how}; runs of one body train together, so on a GPU "
+         "the wall time is about the longest run's)")  # fmt: skip
+
+
+def _hours(seconds: float) -> str:
+    return f"{seconds / 3600:.1f} h" if seconds >= 3600 else f"{seconds / 60:.0f} min"
+
+
+def main(argv=None) -> int:
+    interrupts.install()
+    args = _parser().parse_args(argv)
+    from cpgjax import fields, io, physics, runner
+
+    try:
+        _check(args)
+        study = get(args.study)
+        only = set(args.only.split(",")) if args.only else None
+        unknown = sorted(only - {r.name for r in study.runs}) if only else []
+        if unknown:
+            raise ValueError(f"--only: {study.name} has no run {unknown[0]!r}; allowed: "
+                             f"{', '.join(r.name for r in study.runs)}")  # fmt: skip
+        backend, reason = physics.resolve(args.backend)
+        planned = plan(
+            study, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
+            generations=args.generations, steps=args.steps, only=only, body=args.body,
+        )  # fmt: skip
+        if not planned:
+            raise ValueError(f"--body {args.body}: {study.name} has no run of that body")
+        if args.list:
+            rate = measured_rate(args.out, backend)
+            list_runs(planned, rate or THROUGHPUT[backend], rate is not None)
+            return 0
+        n = train(planned, budget_minutes=args.budget_minutes, quiet=args.quiet,
+                  chunk=args.chunk, checkpoint_every=args.checkpoint_every)  # fmt: skip
+        left = [p for p in planned if p.status != "finished"]
+        print(f"cpgjax.study: {study.name}: {n} run(s) finished now; "
+              f"{len(planned) - len(left)} of {len(planned)} finished")  # fmt: skip
+        return 0
+    except (ValueError, fields.ConfigError, io.BadFile, runner.RunError) as e:
+        print(f"cpgjax.study: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"cpgjax.study: error: {io.os_error_text(e)}", file=sys.stderr)
+        return 2
+    except runner.Interrupted as e:
+        print(f"\ncpgjax.study: {e}; run the same command to continue", file=sys.stderr)
+        return interrupts.EXIT_CODES[e.signal] if e.signal else 3
+    except (interrupts.Stopped, KeyboardInterrupt) as e:
+        print("\ncpgjax.study: stopped before training", file=sys.stderr)
+        return getattr(e, "exit_code", 130)
+
+
+if __name__ == "__main__":
+    sys.exit(main())
