@@ -24,7 +24,7 @@ import typing
 from typing import Any
 
 from cpgjax import config as config_lib
-from cpgjax import fields, physics, rbfn
+from cpgjax import fields, morphologies, physics, rbfn
 from cpgjax.algorithms import registry
 from cpgjax.fields import ConfigError
 
@@ -248,6 +248,11 @@ def build(
         if backend_flag and backend_flag != "auto":
             reason = "asked for (--backend)"
         names = list(experiments.PAPER) if experiment == "all" else [experiment]
+        if backend_flag in (None, "auto"):  # a body the GPU engine cannot simulate: the C engine
+            body_flag = next((v for o, v in values.items() if o.field.name == "body"), None)
+            for n in names:
+                body = morphologies.get(body_flag or experiments.get(n).morphology)
+                backend, reason = physics.fallback(body, backend, reason)
         base = [
             experiments.get(n).config(a, backend=backend)
             for n in names

@@ -193,6 +193,7 @@ class TrainConfig(Checked):
                 "of the wrong type",
             )
         cpg.set_table(self.cpg_sets)  # validates the names
+        physics.refuse_gpu_gaps(self.morph, self.backend)  # Ant on the GPU engines
 
     @property
     def label(self) -> str:

@@ -206,23 +206,28 @@ def scale_name(study: str, seeds: int, generations, steps, seed: int) -> str:
 
 
 def plan(study: Study, out: Path, backend: str, reason: str, *, seeds: int = SEEDS, seed: int = 0,
-         generations=None, steps=None, only=None, body=None) -> list[Planned]:  # fmt: skip
+         generations=None, steps=None, only=None, body=None, auto=True) -> list[Planned]:  # fmt: skip
     """Every selected run of ``study`` with its folder and how far it is."""
     from cpgjax import config as config_lib
     from cpgjax import run as run_cli
 
-    root = out / scale_name(study.name, seeds, generations, steps, seed) / backend
+    root = out / scale_name(study.name, seeds, generations, steps, seed)
     runs = [
         r for r in study.runs if (not only or r.name in only) and (not body or r.body() == body)
     ]
     planned = []
     for r in runs:
-        members = r.members(backend, generations=generations, steps=steps)
+        from cpgjax import morphologies, physics
+
+        engine, why = backend, reason
+        if auto:  # a body the GPU engine cannot simulate: the C engine, in its own folder
+            engine, why = physics.fallback(morphologies.get(r.body()), backend, reason)
+        members = r.members(engine, generations=generations, steps=steps)
         cfg = config_lib.RunConfig(
-            name=r.name, members=members, seed=seed, seeds=seeds, backend_reason=reason,
+            name=r.name, members=members, seed=seed, seeds=seeds, backend_reason=why,
             execution=config_lib.Execution(window=20),
         )  # fmt: skip
-        folder = root / r.name
+        folder = root / engine / r.name
         status, done = "new", 0
         if (folder / "config.json").exists():
             saved = run_cli.load_saved(folder)
@@ -437,6 +442,7 @@ def main(argv=None) -> int:
         planned = plan(
             study, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
             generations=args.generations, steps=args.steps, only=only, body=args.body,
+            auto=args.backend == "auto",
         )  # fmt: skip
         if not planned:
             raise ValueError(f"--body {args.body}: {study.name} has no run of that body")

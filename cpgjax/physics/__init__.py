@@ -351,12 +351,24 @@ def _pyramid_may_turn(m: mujoco.MjModel, d: mujoco.MjData, plane: int, cap: int)
 def refuse_gpu_gaps(morph: Morphology, backend: str) -> None:
     """ValueError (one line) naming what of ``morph`` the GPU engine ``backend`` cannot
     compute as MuJoCo C does (:func:`gpu_engine_gaps`); nothing where it can."""
-    gaps = _gaps(morph, backend)
+    gaps = _gaps(morph, backend) if backend in _GPU_ENGINE_NAMES else ()
     if gaps:
         raise ValueError(
             f"backend {backend!r} cannot simulate {morph.name} as MuJoCo C does: "
             f"{'; '.join(gaps)}; use backend 'mujoco' (docs/morphologies.md)"
         )
+
+
+def fallback(morph: Morphology, backend: str, reason: str) -> tuple[str, str]:
+    """``(backend, reason)`` for ``morph`` when ``auto`` chose ``backend``: the C engine where
+    that GPU engine cannot simulate the body as MuJoCo C does, else unchanged."""
+    gaps = _gaps(morph, backend) if backend in _GPU_ENGINE_NAMES else ()
+    if not gaps:
+        return backend, reason
+    return (
+        "mujoco",
+        f"{_GPU_ENGINE_NAMES[backend]} cannot simulate {morph.name} as MuJoCo C does ({gaps[0]}): the C engine",
+    )
 
 
 @functools.cache
