@@ -6,10 +6,10 @@ functions stay traceable) and bad numbers propagate as NaN instead.
 
 from __future__ import annotations
 
-import math
-
 import jax
 import numpy as np
+
+from cpgjax import fields
 
 
 def is_concrete(x) -> bool:
@@ -17,32 +17,11 @@ def is_concrete(x) -> bool:
     return not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree_util.tree_leaves(x))
 
 
-def check_range(
-    name: str,
-    value,
-    *,
-    low: float | None = None,
-    high: float | None = None,
-    low_open: bool = False,
-    high_open: bool = False,
-) -> None:
-    """Raise ValueError unless every entry of a concrete ``value`` lies in the range."""
-    if not is_concrete(value):
-        return
-    v = np.asarray(value, dtype=float)
-    lo = "(" if low_open else "["
-    hi = ")" if high_open else "]"
-    allowed = (
-        f"{lo}{'-inf' if low is None else _fmt(low)}, {'inf' if high is None else _fmt(high)}{hi}"
-    )
-    bad = ~np.isfinite(v)
-    if low is not None:
-        bad |= (v <= low) if low_open else (v < low)
-    if high is not None:
-        bad |= (v >= high) if high_open else (v > high)
-    if np.any(bad):
-        shown = v[bad].ravel()[0] if v.ndim else float(v)
-        raise ValueError(f"{name}={shown!r} is out of range; allowed: {allowed}")
+def check_range(name: str, value, **rule) -> None:
+    """ConfigError unless every entry of a concrete ``value`` obeys ``rule``
+    (:func:`cpgjax.fields.check_range`); a traced value passes."""
+    if is_concrete(value):
+        fields.check_range(name, value, **rule)
 
 
 def check_shape(name: str, x, expected: tuple) -> None:
@@ -67,11 +46,3 @@ def check_finite(name: str, x) -> None:
             f"{name} has a non-finite entry {float(v[idx])!r} at index {idx}; "
             "allowed: finite numbers"
         )
-
-
-def _fmt(x: float) -> str:
-    if math.isclose(x, math.pi):
-        return "pi"
-    if math.isclose(x, -math.pi):
-        return "-pi"
-    return repr(x)

@@ -285,6 +285,13 @@ def build(
                 f"(it trains {', '.join(sorted(trained))})"
             )
     _check_engine_flags(values, run.backend)
+    devices = next((v for o, v in values.items() if o.field.name == "devices"), None)
+    if devices not in (None, 1) and physics.ENGINES[run.backend].host_callback:
+        raise UsageError(
+            f"--devices={devices} shards seeds over devices, which the {run.backend} backend "
+            "does not use: it simulates each generation in one host call (on every core, or "
+            "on one GPU); allowed: --devices 1"
+        )
     members = tuple(_member(m, values, preset) for m in run.members)
     run = dataclasses.replace(run, members=members)
     run = _replace(run, "run", values)

@@ -24,6 +24,8 @@ import numpy as np
 from jax.sharding import Mesh, NamedSharding
 from jax.sharding import PartitionSpec as P
 
+from cpgjax import fields
+
 ENV = {
     "coordinator": "CPGJAX_COORDINATOR",
     "num_processes": "CPGJAX_NUM_PROCESSES",
@@ -52,10 +54,8 @@ def initialize(
             "a multi-process run needs --coordinator, --num-processes and "
             "--process-id together (or the CPGJAX_* variables)"
         )
-    if num_processes < 1 or not 0 <= process_id < num_processes:
-        raise ValueError(
-            f"--process-id={process_id} is out of range; allowed: 0..{num_processes - 1}"
-        )
+    fields.check_range("--num-processes", num_processes, low=1, high=65_536)
+    fields.check_range("--process-id", process_id, low=0, high=num_processes - 1)
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator, num_processes=num_processes, process_id=process_id)
     return True
@@ -103,8 +103,7 @@ def devices_for(n_seeds: int, requested: int | None = None) -> list:
     """Local devices to shard ``n_seeds`` over: the most (<= requested) that divide them."""
     local = jax.local_devices()
     n = len(local) if requested is None else requested
-    if n < 1 or n > len(local):
-        raise ValueError(f"--devices={n} is out of range; allowed: 1..{len(local)}")
+    fields.check_range("--devices", n, low=1, high=len(local))
     while n_seeds % n:
         n -= 1
     return local[:n]

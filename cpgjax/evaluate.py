@@ -27,6 +27,7 @@ import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
 from cpgjax import cpg, physics, rbfn
+from cpgjax.fields import Checked, setting
 from cpgjax.morphologies import HALF_CHEETAH
 
 START_PHASES = ("random", "fixed")
@@ -34,46 +35,24 @@ DELAY_LINES = ("history", "carried")
 
 
 @dataclasses.dataclass(frozen=True)
-class EvalConfig:
-    """What one evaluation is: episode length, CPG sets, signal noise, network, physics."""
+class EvalConfig(Checked):
+    """What one evaluation is: episode length, CPG sets, noise, network, physics, and the
+    protocol switches the evaluation reads (:class:`cpgjax.config.Protocol` says which)."""
 
-    steps: int = 1000
+    steps: int = setting(1000, "episode length in env steps", low=1, high=1_000_000)
     cpg_sets: tuple[str, ...] = ("nominal",)
-    noise_sigma: float = 0.0
+    noise_sigma: float = setting(0.0, "std of the CPG noise", low=0.0, high=10.0)
     network: rbfn.RBFNConfig = rbfn.RBFNConfig()
-    backend: str = "auto"
+    backend: str = setting("mujoco", "the concrete physics backend", choices=tuple(physics.ENGINES))
     morph: physics.Morphology = HALF_CHEETAH
-    noise_placement: str = "signal"  # or "state" (see cpgjax.cpg)
-    start_phase: str = "random"  # or "fixed": a new candidate's episode starts at the a1 max
+    noise_placement: str = setting("signal", "signal or state", choices=cpg.NOISE_PLACEMENTS)
+    start_phase: str = setting("random", "a new candidate's start", choices=START_PHASES)
     engine: physics.EngineOptions = physics.EngineOptions()  # the backends' own settings
-    noise_start: str = "window"  # or "episode": noise from the episode's first output
-    delay_line: str = "history"  # or "carried": the individual's own delay line (history)
+    noise_start: str = setting("window", "where the noise starts", choices=cpg.NOISE_STARTS)
+    delay_line: str = setting("history", "what the delayed kernels start from", choices=DELAY_LINES)
 
-    def __post_init__(self):
-        if self.noise_start not in cpg.NOISE_STARTS:
-            raise ValueError(
-                f"noise start {self.noise_start!r} is unknown; "
-                f"allowed: {', '.join(cpg.NOISE_STARTS)}"
-            )
-        if self.delay_line not in DELAY_LINES:
-            raise ValueError(
-                f"delay line {self.delay_line!r} is unknown; allowed: {', '.join(DELAY_LINES)}"
-            )
-        if self.noise_placement not in cpg.NOISE_PLACEMENTS:
-            raise ValueError(
-                f"noise placement {self.noise_placement!r} is unknown; "
-                f"allowed: {', '.join(cpg.NOISE_PLACEMENTS)}"
-            )
-        if self.start_phase not in START_PHASES:
-            raise ValueError(
-                f"start phase {self.start_phase!r} is unknown; allowed: {', '.join(START_PHASES)}"
-            )
-        if self.steps < 1:
-            raise ValueError(f"steps={self.steps} is out of range; allowed: >= 1")
-        if not self.noise_sigma >= 0:
-            raise ValueError(f"noise sigma={self.noise_sigma} is out of range; allowed: >= 0")
+    def check(self):
         cpg.set_table(self.cpg_sets)  # validates the names
-        physics.resolve_backend(self.backend)
 
 
 class Outcome(NamedTuple):

@@ -150,3 +150,8 @@ def get(name: str) -> Experiment:
     if name not in EXPERIMENTS:
         raise ValueError(f"unknown experiment {name!r}; allowed: {', '.join(EXPERIMENTS)}")
     return EXPERIMENTS[name]
+
+
+def config(name: str, strategy: str = "ea", **overrides) -> TrainConfig:
+    """``get(name).config(strategy, **overrides)``: the shorthand."""
+    return get(name).config(strategy, **overrides)

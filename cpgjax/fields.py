@@ -201,10 +201,13 @@ def check_value(name: str, value: Any, m: dict, integer: bool = False) -> None:
 
 
 def check_range(name: str, value, **rule) -> None:
-    """ConfigError unless every entry of a concrete number or array obeys ``rule``
-    (the keywords of :func:`setting`); for values that are not settings."""
+    """ConfigError unless a number (an int keeps its exactness), or every entry of a concrete
+    array, obeys ``rule`` (the keywords of :func:`setting`); for values that are not settings."""
     m = dict(low=None, high=None, low_open=False, high_open=False, choices=None, even=False)
     m.update(rule)
+    if isinstance(value, int | np.integer) and not isinstance(value, bool):
+        check_value(name, int(value), m, integer=True)
+        return
     for v in np.ravel(np.asarray(value, dtype=float)):
         check_value(name, float(v), m)
 

@@ -127,27 +127,26 @@ def centres_of(params: Params, config: RBFNConfig) -> jax.Array:
     return params.centres if params.centres is not None else fixed_centres(config.n_kernels)
 
 
-def _sum_last(x: jax.Array) -> jax.Array:
-    """Sum over the last axis as a chain of adds, in index order: no dot, no reduction.
-
-    On CPU, XLA hands a dot or a reduction, with the ``exp``/``tanh`` next to it, to a
-    YNNPACK kernel at some batch sizes only (the size-1 axis of vmap over one seed, and a
-    size threshold, decide), and YNNPACK rounds ``exp``/``tanh`` differently from XLA.
-    Written this way every op is elementwise, so a seed's actions have the same bits
-    whatever the batch it is vmapped in (how many seeds or candidates share the call).
-    """
-    return functools.reduce(operator.add, [x[..., i] for i in range(x.shape[-1])])
-
-
 def kernels(s: jax.Array, centres: jax.Array, gamma: float) -> jax.Array:
     """Gaussian kernel activations ``[..., n_kernels]`` of signal ``s[..., 2]``."""
-    d2 = _sum_last((s[..., None, :] - centres) ** 2)
+    d2 = jnp.sum((s[..., None, :] - centres) ** 2, axis=-1)
     return jnp.exp(-gamma * d2)
 
 
 def motor(k: jax.Array, weights: jax.Array) -> jax.Array:
-    """``tanh(k @ weights.T)``: kernel activations ``[..., n_kernels]`` to ``[..., n_outputs]``."""
-    return jnp.tanh(_sum_last(k[..., None, :] * weights))
+    """``tanh(k @ weights.T)``: kernel activations ``[..., n_kernels]`` to ``[..., n_outputs]``.
+
+    Written as multiply-adds in kernel order, not as a dot: on CPU, XLA hands a dot and
+    the ``tanh`` after it to one YNNPACK kernel only at some batch sizes (never where
+    vmap over one seed leaves a size-1 axis; elementwise ops join only from 4096
+    elements), and YNNPACK's ``tanh`` rounds differently from XLA's, so a seed's actions
+    (and PI^BB's whole run) depended on how many seeds trained with it.  The kernels'
+    small reduction still goes to YNNPACK once one seed's candidates x steps x n_kernels
+    reach 4096 (every 1000-step run); from there on all widths agreed in every case
+    tried (tests/test_width.py); below it they agree unless the widths straddle it.
+    """
+    terms = [k[..., j, None] * weights[:, j] for j in range(k.shape[-1])]
+    return jnp.tanh(functools.reduce(operator.add, terms))
 
 
 def actions(params: Params, signal: cpg.Signal, config: RBFNConfig = RBFNConfig()) -> jax.Array:

@@ -56,7 +56,7 @@ def headless_gl() -> str | None:
 
 def load_policy(run_dir: Path, strategy: str, seed_index: int):
     """``(theta [D], member)`` of a run's best policy; ``member``: its :class:`TrainConfig`."""
-    from cpgjax import io, run
+    from cpgjax import fields, io, run
 
     for p in (run_dir / "config.json", run_dir / f"best_params_{strategy}.npz"):
         if not p.exists():
@@ -75,10 +75,7 @@ def load_policy(run_dir: Path, strategy: str, seed_index: int):
     thetas = io.read_npz(params, ("theta",))["theta"]
     if thetas.ndim != 2 or thetas.shape[0] < 1 or not np.issubdtype(thetas.dtype, np.floating):
         raise io.BadFile(f"{params}: theta has shape {thetas.shape}; expected [seeds, D]")
-    if not 0 <= seed_index < len(thetas):
-        raise ValueError(
-            f"--seed-index={seed_index} is out of range; allowed: 0..{len(thetas) - 1}"
-        )
+    fields.check_range("--seed-index", seed_index, low=0, high=len(thetas) - 1)
     return thetas[seed_index], member
 
 

@@ -38,7 +38,6 @@ FIGURE = {
     "alternating_noisy": "fig7",
 }  # noqa: E501
 SWEEP = (0.0, 0.025, 0.05, 0.1, 0.2)
-WINDOW = 20
 PROVISIONAL = 10
 METRICS = {"experiment": str, "algorithm": str, "seed": int, "generation": int, "best": float,
            "mean": float, "env_steps": int, "wall_seconds": float}  # fmt: skip
@@ -119,13 +118,22 @@ class Record:
     @property
     def reading(self) -> str:
         m = self.members[0]
-        bits = [self.protocol.describe(), self.run.backend, f"{m.generations} gens"]
+        bits = [
+            self.protocol.describe(),
+            self.run.backend,
+            f"{m.generations} gens (window {self.window})",
+        ]
         return f"`{self.label}`: " + ", ".join(bits) + ("" if self.summary else ", unfinished")
 
+    @property
+    def window(self) -> int:
+        return self.run.execution.window
+
     def final(self, strategy: str) -> np.ndarray:
+        """Each seed's final best: the rolling mean (the run's window) at its last generation."""
         from cpgjax import plots
 
-        return plots.rolling_mean(self.best[strategy], WINDOW)[:, -1]
+        return plots.rolling_mean(self.best[strategy], self.window)[:, -1]
 
 
 def load_metrics(path: Path) -> tuple[dict, dict, np.ndarray]:
@@ -288,13 +296,45 @@ def strategies_table(records: list[Record]) -> list[str]:
         per_gen = r.wall[-1] / len(r.wall) if len(r.wall) else float("nan")
         for s, best in r.best.items():
             g = int(np.searchsorted(r.env_steps[s], budget))
-            equal = plots.rolling_mean(best[:, : g + 1], WINDOW)[:, -1]
+            equal = plots.rolling_mean(best[:, : g + 1], r.window)[:, -1]
             f = stats.summary(r.final(s))
             lines.append(
                 f"| {s} | {f['n']} | {_ci(f)} | {_ci(stats.summary(equal))} | {per_gen:.2f} (shared) |"
             )  # noqa: E501
         lines.append("")
     return lines
+
+
+def speeds_table(records: list[Record]) -> list[str]:
+    """One policy, three speeds: each alternating policy on each CPG set (its summary)."""
+    lines = []
+    for r in records:
+        if r.summary is None or not r.experiment.startswith("alternating"):
+            continue
+        for s, a in r.summary["algorithms"].items():
+            for row in a["evaluation"]:
+                lines.append(
+                    f"| {r.reading} | {s} | {row['cpg_set']} | {_num(row['noise_sigma'], '.2f')} | "
+                    f"{_num(row['mean_return'])} | {_num(row['mean_velocity'], '.2f')} |"
+                )
+    if not lines:
+        return []
+    head = [
+        "| run | strategy | CPG set | noise | return | velocity m/s |",
+        "|---|---|---|---|---|---|",
+    ]
+    return [
+        "Best policy of each seed on each CPG set (mean over seeds and episodes).",
+        "",
+        *head,
+        *lines,
+        "",
+    ]
+
+
+def _num(x, fmt: str = ".0f") -> str:
+    """A number of a summary (``null`` is how cpgjax writes NaN) for a table."""
+    return "nan" if x is None else format(float(x), fmt)
 
 
 def bodies_table(records: list[Record], gaits: dict) -> list[str]:
@@ -455,10 +495,13 @@ def write(
     for r in records:
         interrupts.check()
         path = out / curve_name(r)
-        plots.reward_curve(path, r.best, f"{r.label}: {r.protocol.describe()}", window=WINDOW)
+        plots.reward_curve(path, r.best, f"{r.label}: {r.protocol.describe()}", window=r.window)
         figures.append(f"[{r.label}]({rel(path)})")
     if figures:
         lines += ["Reward curves (mean over seeds, 95% band): " + ", ".join(figures), ""]
+    speed_lines = speeds_table(records)
+    if speed_lines:
+        lines += ["## One alternating policy, three speeds", "", *speed_lines]
     strategy_lines = strategies_table(records)
     if strategy_lines:
         lines += ["## Strategies", "", *strategy_lines]

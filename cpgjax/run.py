@@ -116,6 +116,8 @@ def _config(args: argparse.Namespace):
         if args.out
         else Path("runs") / ("" if args.experiment == "all" else args.experiment)
     )
+    if args.resume and args.force:
+        raise cli.UsageError("--resume and --force contradict each other; pass one")
     saved = None
     if args.resume:
         saved = load_saved(out)

@@ -206,10 +206,14 @@ def run_parts(
             t.state = _resume(t, own, seeds, block)
     if on_ready is not None:
         on_ready()
+    fresh = [t for t in tracks if t.state is None]
+    if fresh:  # every new part's first populations in one physics call
+        states = group(tuple(i for t in fresh for i in _indices(t))).init(local)
+        k = 0
+        for t in fresh:
+            t.state, k = states[k : k + len(t.part.members)], k + len(t.part.members)
     for t in tracks:
-        if t.state is None:
-            t.state = group(tuple(range(t.first, t.first + len(t.part.members)))).init(local)
-        t.state = list(distributed.shard_seeds(t.state, devs))
+        t.state = list(distributed.shard_seeds(tuple(t.state), devs))
     algorithms = group(tuple(range(len(members)))).algorithms
     total = sum(t.part.generations for t in tracks)
 
@@ -307,7 +311,7 @@ def run_parts(
                     f"{t.done} of {t.part.generations}" for t in tracks if t.unfinished
                 )
                 raise Interrupted(
-                    f"stopped at generation {where} ({_why(stop)}); checkpoint saved",
+                    f"interrupted at generation {where} ({_why(stop)}); checkpoint saved",
                     stop if stop in interrupts.SIGNALS else None,
                 )
     report("end")

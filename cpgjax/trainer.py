@@ -26,6 +26,7 @@ import numpy as np
 from cpgjax import evaluate
 from cpgjax.algorithms import Algorithm, Metrics, registry
 from cpgjax.config import SEED_LIMIT, TrainConfig
+from cpgjax.fields import ConfigError, check_range
 
 __all__ = ["Group", "TrainConfig", "TrainState", "Trainer", "make_group", "make_train"]
 
@@ -64,8 +65,9 @@ def seed_keys(seeds) -> np.ndarray:
     """
     values = []
     for s in np.ravel(np.asarray(seeds, dtype=object)):
-        if isinstance(s, float | np.floating) or not 0 <= int(s) < SEED_LIMIT:
-            raise ValueError(f"seed {s!r} is out of range; allowed: integers in [0, 2**64)")
+        if isinstance(s, float | np.floating):
+            raise ConfigError("seed", s, "an integer", "of the wrong type")
+        check_range("seed", int(s), low=0, high=SEED_LIMIT - 1)
         values.append(int(s))
     return np.array([[v >> 32, v & 0xFFFFFFFF] for v in values], np.uint32).reshape(-1, 2)
 

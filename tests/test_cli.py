@@ -107,7 +107,7 @@ def test_end_to_end_outputs(tmp_path, capsys):
             "unknown experiment 'walk'; "
             "allowed: nominal_fixed, nominal, alternating, alternating_noisy",
         ),
-        (["nominal", "--seeds", "0"], "--seeds=0 is out of range; allowed: >= 1"),
+        (["nominal", "--seeds", "0"], "--seeds=0 is out of range; allowed: 1..1,000,000"),
         (["nominal", "--generations", "-3"], "--generations=-3 is out of range"),
         (["nominal", "--steps", "0"], "--steps=0 is out of range"),
         (["nominal", "--resume"], "nothing to resume"),
@@ -116,6 +116,25 @@ def test_end_to_end_outputs(tmp_path, capsys):
             "--mjx-ls-iterations applies to the mjx backend only; the backend is mujoco",
         ),
         (["nominal", "--backend", "mjx", "--mjx-iterations", "0"], "--mjx-iterations=0 is out"),
+        (
+            ["nominal", "--backend", "mjx", "--mjx-iterations", "99999999999"],
+            "--mjx-iterations=99999999999 is out of range; allowed: 1..10000",
+        ),
+        (["nominal", "--ea-mutation-sigma", "inf"], "--ea-mutation-sigma=inf is out of range"),
+        (["nominal", "--pibb-sigma0", "1e308"], "--pibb-sigma0=1e+308 is out of range"),
+        (["nominal", "--pibb-h", "inf"], "--pibb-h=inf is out of range; allowed: [0, 80]"),
+        (
+            ["nominal", "--algorithm", "open_es", "--open-es-learning-rate", "inf"],
+            "--open-es-learning-rate=inf is out of range",
+        ),
+        (
+            ["nominal", "--algorithm", "snes", "--snes-sigma0", "nan"],
+            "--snes-sigma0=nan is out of range",
+        ),
+        (
+            ["nominal", "--open-es-population", "4"],
+            "--open-es-population sets a setting of open_es, which this run does not train",
+        ),
     ],
 )
 def test_bad_input_one_line_exit_2(tmp_path, capsys, args, msg):
@@ -206,7 +225,7 @@ def test_all_trains_the_grid_together_and_reports(tmp_path, capsys):
         d = tmp_path / "grid" / name
         for f in ("metrics.csv", "summary.json", "config.json", "best_params_ea.npz"):
             assert (d / f).stat().st_size > 0, (name, f)
-        assert json.loads((d / "config.json").read_text())["experiment"] == name
+        assert json.loads((d / "config.json").read_text())["name"] == "all"
     report = tmp_path / "grid" / "report"
     md = (report / "results.md").read_text()
     assert "alternating_noisy" in md and "nominal_fixed" in md

@@ -21,16 +21,17 @@ RUN = textwrap.dedent(
     """
     import json, sys
     import numpy as np
-    from cpgjax import distributed, runner, trainer
+    from cpgjax import distributed, experiments, runner
+    from cpgjax.config import Execution
     args = json.loads(sys.argv[1])
     if args.get("coordinator"):
         distributed.initialize(args["coordinator"], args["n"], args["pid"])
     out = {}
     for alg in args["algorithms"]:
-        cfg = trainer.TrainConfig("alternating_noisy", alg, generations=2, steps=args["steps"],
-                                  backend=args["backend"])
+        cfg = experiments.config("alternating_noisy", alg, generations=2, steps=args["steps"],
+                                 backend=args["backend"])
         r = runner.run(cfg, [0, 1, 2, 3], __import__("pathlib").Path(args["dir"]) / alg,
-                       progress=False, devices=args["devices"], chunk=1)
+                       execution=Execution(devices=args["devices"], chunk=1))
         out[alg] = {"best": r.best.tolist(), "params": r.best_params.tolist()}
     if distributed.is_main():
         print("RESULT" + json.dumps(out))
@@ -76,11 +77,12 @@ def test_sharded_over_four_devices_equals_one_device(tmp_path):
 
 
 def test_callback_backends_refuse_sharding(tmp_path):
-    from cpgjax import runner, trainer
+    from cpgjax import experiments, runner
+    from cpgjax.config import Execution
 
-    cfg = trainer.TrainConfig("nominal", "pibb", generations=1, steps=5, backend="mujoco")
+    cfg = experiments.config("nominal", "pibb", generations=1, steps=5, backend="mujoco")
     with pytest.raises(runner.RunError, match="devices=4 shards seeds over devices"):
-        runner.run_group([cfg, cfg], [0, 1, 2, 3], tmp_path / "x", progress=False, devices=4)
+        runner.run_group([cfg, cfg], [0, 1, 2, 3], tmp_path / "x", execution=Execution(devices=4))
 
 
 def _free_port():

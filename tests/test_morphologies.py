@@ -134,7 +134,7 @@ def test_gpu_engine_gaps_name_only_what_differs():
 
 def test_morphology_experiments_train_and_record_their_body():
     # a quadruped with 8 outputs and the trot's delayed pairs, trained a little
-    cfg = trainer.TrainConfig("ant_nominal", "ea", generations=2, steps=20, backend="mujoco")
+    cfg = experiments.config("ant_nominal", "ea", generations=2, steps=20, backend="mujoco")
     ec = cfg.eval_config
     assert (ec.morph.name, ec.network.n_outputs, ec.network.delayed_outputs) == (
         "ant",
@@ -145,11 +145,11 @@ def test_morphology_experiments_train_and_record_their_body():
     assert np.all(np.isfinite(np.asarray(metrics.best)))
     assert experiments.PAPER == ("nominal_fixed", "nominal", "alternating", "alternating_noisy")
     # --morphology puts any experiment on another body
-    walker = trainer.TrainConfig("alternating", "ea", steps=20, morphology="walker2d").eval_config
+    walker = experiments.config("alternating", "ea", steps=20, body="walker2d").eval_config
     assert walker.morph is morphologies.WALKER2D and walker.cpg_sets == (
         "nominal",
         "medium",
         "high",
     )
-    with pytest.raises(ValueError, match="unknown morphology 'dog'; allowed: half_cheetah, ant"):
-        trainer.TrainConfig("nominal", "ea", morphology="dog")
+    with pytest.raises(ValueError, match="body='dog' is unknown; allowed: half_cheetah, ant"):
+        experiments.config("nominal", "ea", body="dog")

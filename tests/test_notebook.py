@@ -18,7 +18,7 @@ def test_stored_without_outputs():
 def test_quickstart_executes(monkeypatch, tmp_path):
     monkeypatch.setenv("CPGJAX_NB_GENERATIONS", "3")
     monkeypatch.setenv("CPGJAX_NB_STEPS", "40")
-    monkeypatch.setenv("MPLBACKEND", "Agg")
+    monkeypatch.delenv("MPLBACKEND", raising=False)  # the kernel's own inline backend
     nb = nbformat.read(NB, as_version=4)
     NotebookClient(
         nb, timeout=600, kernel_name="python3", resources={"metadata": {"path": str(tmp_path)}}
@@ -27,3 +27,9 @@ def test_quickstart_executes(monkeypatch, tmp_path):
     assert "Gymnasium return" in text and "cpgjax return" in text
     # the kernel took the small settings: both trainings ran exactly 3 generations
     assert text.count(", 3 generations, final best per seed") == 2
+    # every figure cell shows its figure (importing cpgjax changes no matplotlib backend)
+    pictures = [
+        c for c in nb.cells if c.cell_type == "code"
+        if any("image/png" in o.get("data", {}) for o in c.outputs)
+    ]  # fmt: skip
+    assert len(pictures) == 3

@@ -9,7 +9,11 @@ import shutil
 import numpy as np
 import pytest
 
-from cpgjax import replay, report, run, runner, stats, trainer
+from cpgjax import checkpoints, experiments, fields, replay, report, run, runner, stats, trainer
+from cpgjax import cli as cli_lib
+from cpgjax import config as config_lib
+from cpgjax.algorithms import registry
+from cpgjax.config import Execution
 
 TINY = ["--generations", "3", "--steps", "15", "--seeds", "1", "--eval-episodes", "1"]
 TINY += ["--quiet", "--backend", "mujoco", "--algorithm", "pibb"]
@@ -46,14 +50,14 @@ def copy_of(run_dir, tmp_path):
 
 
 def config(gens):
-    return trainer.TrainConfig("nominal", "pibb", generations=gens, steps=10, backend="mujoco")
+    return experiments.config("nominal", "pibb", generations=gens, steps=10, backend="mujoco")
 
 
 @pytest.mark.parametrize("target", ["data", "metadata", "digest"])
 def test_damaged_newest_checkpoint_falls_back_to_the_valid_one(tmp_path, capsys, target):
-    whole = runner.run(config(6), [0], tmp_path / "a", chunk=1, progress=False)
+    whole = runner.run(config(6), [0], tmp_path / "a", execution=Execution(chunk=1))
     ck = tmp_path / "b"
-    runner.run(config(4), [0], ck, chunk=1, checkpoint_every=1, progress=False)
+    runner.run(config(4), [0], ck, execution=Execution(chunk=1, checkpoint_every=1))
     assert sorted(int(p.name) for p in ck.iterdir()) == [3, 4]
     if target == "digest":  # arrays that decode fine but are not what was written
         meta = ck / "4" / "meta" / "metadata"
@@ -71,7 +75,7 @@ def test_damaged_newest_checkpoint_falls_back_to_the_valid_one(tmp_path, capsys,
             raw[i] ^= 0xFF
         victim.write_bytes(bytes(raw))
     (ck / "5.orbax-checkpoint-tmp-1234").mkdir()  # what a kill during a write leaves
-    resumed = runner.run(config(6), [0], ck, chunk=1, progress=False, resume=True)
+    resumed = runner.run(config(6), [0], ck, execution=Execution(chunk=1), resume=True)
     assert "resuming from generation 3" in capsys.readouterr().out
     np.testing.assert_array_equal(resumed.best, whole.best)
     np.testing.assert_array_equal(resumed.best_params, whole.best_params)
@@ -80,9 +84,9 @@ def test_damaged_newest_checkpoint_falls_back_to_the_valid_one(tmp_path, capsys,
 
 
 def test_resume_before_the_first_checkpoint_starts_from_zero(tmp_path, capsys):
-    whole = runner.run(config(2), [0], tmp_path / "a", progress=False)
+    whole = runner.run(config(2), [0], tmp_path / "a")
     (tmp_path / "b" / "1.orbax-checkpoint-tmp-99").mkdir(parents=True)
-    resumed = runner.run(config(2), [0], tmp_path / "b", progress=False, resume=True)
+    resumed = runner.run(config(2), [0], tmp_path / "b", resume=True)
     assert "starting from generation 0" in capsys.readouterr().out
     np.testing.assert_array_equal(resumed.best, whole.best)
 
@@ -91,8 +95,8 @@ def test_digest_changes_with_one_bit():
     state = {"a": np.arange(4, dtype=np.float32)}
     flipped = {"a": state["a"].copy()}
     flipped["a"].view(np.uint32)[2] ^= 1
-    assert runner.digest(state, {}) != runner.digest(flipped, {})
-    assert runner.digest(state, {}) == runner.digest({"a": state["a"].copy()}, {})
+    assert checkpoints.digest(state, {}) != checkpoints.digest(flipped, {})
+    assert checkpoints.digest(state, {}) == checkpoints.digest({"a": state["a"].copy()}, {})
 
 
 # -- seeds ---------------------------------------------------------------------------------
@@ -102,9 +106,9 @@ def test_every_seed_has_its_own_key():
     keys = trainer.seed_keys([0, 1, 2**32, 2**40, 2**64 - 1])
     assert len({tuple(k) for k in keys}) == 5
     np.testing.assert_array_equal(keys[0], [0, 0])  # jax.random.key(0)'s data
-    with pytest.raises(ValueError, match=r"seed 18446744073709551616 is out of range"):
+    with pytest.raises(ValueError, match=r"seed=18446744073709551616 is out of range"):
         trainer.seed_keys([2**64])
-    with pytest.raises(ValueError, match="seed -1 is out of range"):
+    with pytest.raises(ValueError, match="seed=-1 is out of range"):
         trainer.seed_keys([-1])
 
 
@@ -112,12 +116,14 @@ def test_every_seed_has_its_own_key():
     "args,words",
     [
         (["--seed", 2**64], ["--seed=18446744073709551616", "2**64"]),
-        (["--seeds", 10**9], ["--seeds=1000000000", "allowed: --seeds <="]),
+        (["--seeds", 10**9], ["--seeds=1000000000 is out of range", "1..1,000,000"]),
+        (["--seeds", 900_000], ["--seeds=900000 asks for", "allowed: --seeds <="]),
         (["--steps", 10**9], ["--steps=1000000000 is out of range", "1,000,000"]),
         (["--generations", 10**12], ["--generations=1000000000000 is out of range"]),
         (["--eval-episodes", 10**9], ["--eval-episodes=1000000000", "allowed"]),
         (["--window", 2**70], ["--window=1180591620717411303424 is out of range"]),
-        (["--devices", 2], ["--devices=2 is for the mjx backend", "allowed: --devices 1"]),
+        (["--devices", 2], ["--devices=2 shards seeds over devices", "allowed: --devices 1"]),
+        (["--devices", 0], ["--devices=0 is out of range; allowed: 1..65,536"]),
         (["--algorithm", "ea,cma"], ["--algorithm: unknown algorithm 'cma'; allowed: ea, pibb"]),
     ],
 )
@@ -127,6 +133,10 @@ def test_bad_values_are_refused_before_anything_is_written(tmp_path, capsys, arg
     assert not out.exists() or not any(out.iterdir())  # no stub left to block the retry
     if args[0] == "--devices":  # the corrected command runs
         assert cli("nominal", *TINY, "--out", out) == 0
+
+
+def test_empty_out_is_refused(capsys):
+    one_line_error(capsys, cli("nominal", *TINY, "--out", ""), "--out '' is empty")
 
 
 def test_out_that_cannot_be_written(tmp_path, capsys):
@@ -144,7 +154,7 @@ def test_out_that_cannot_be_written(tmp_path, capsys):
     [
         (["--steps", "20"], "another configuration"),
         (["--seeds", "2"], "another configuration"),
-        (["--algorithm", "both"], "another configuration"),
+        (["--algorithm", "both"], "a resumed run keeps its strategies"),
         (["--generations", "2"], "past the requested 2"),
         (["--protocol", "authors-code"], "another configuration"),
         (["--mutation-sigma", "0.02"], "another configuration"),
@@ -159,20 +169,16 @@ def test_refused_resume_changes_nothing(finished, tmp_path, capsys, args, word):
     assert cli("alternating", "--resume", "--quiet", "--out", out) == 0  # still resumable
 
 
-def test_protocol_is_recorded(finished):
+def test_protocol_and_settings_are_recorded(finished):
     summary = json.loads((finished / "summary.json").read_text())
-    assert summary["protocol"] == {
-        "noise": "signal",
-        "cpg_assignment": "evaluation",
-        "start_phase": "random",
-    }
-    assert summary["ea"]["mutation_fraction"] == 0.1 and summary["ea"]["mutation_sigma"] == 0.01
-    cfg = json.loads((finished / "config.json").read_text())
-    assert (cfg["protocol"], cfg["noise"], cfg["cpg_assignment"]) == (
-        "paper",
-        "signal",
-        "evaluation",
+    assert summary["protocol"] == fields.to_dict(config_lib.Protocol())
+    assert summary["algorithms"]["pibb"]["settings"] == fields.to_dict(
+        registry.get("pibb").settings()
     )
+    cfg = json.loads((finished / "config.json").read_text())
+    assert cfg["format"] == config_lib.FORMAT
+    saved = config_lib.from_json(cfg)
+    assert saved.members[0].protocol == config_lib.Protocol() and saved.seeds == 1
 
 
 def test_resume_without_checkpoints_says_so(finished, tmp_path, capsys):
@@ -218,7 +224,8 @@ def test_report_reads_null_as_nan_and_takes_the_run_window(finished, tmp_path):
     s["algorithms"]["pibb"]["evaluation"][0]["mean_return"] = None
     (out / "summary.json").write_text(json.dumps(s))
     cfg = json.loads((out / "config.json").read_text())
-    (out / "config.json").write_text(json.dumps(dict(cfg, window=2)))
+    cfg["execution"]["window"] = 2
+    (out / "config.json").write_text(json.dumps(cfg))
     assert report.main([str(runs), "--no-sweep", "--no-render"]) == 0
     text = (runs / "report" / "results.md").read_text()
     assert "(window 2)" in text and "| nan |" in text
@@ -274,21 +281,34 @@ def test_ctrl_c_while_compiling_exits_130(tmp_path):
 # -- one source of configuration ---------------------------------------------------------
 
 
-def test_every_strategy_setting_is_a_flag_with_the_dataclass_default(tmp_path):
+def test_every_setting_is_a_flag_with_the_trees_default(tmp_path):
     import dataclasses
 
     parser = run.build_parser()
     flags = {o for a in parser._actions for o in a.option_strings}
-    args = parser.parse_args(["nominal", "--out", str(tmp_path / "x")])
-    opts = run._options(args)
-    settings = run.strategy_configs(opts)
-    for prefix, cls in run.strategy_settings().items():
-        for f in dataclasses.fields(cls):
-            assert f"--{prefix}-{f.name.replace('_', '-')}" in flags
-        assert settings[prefix] == cls()  # the defaults are the dataclasses' own
-    args = parser.parse_args(["nominal", "--pibb-sigma0", "0.1", "--es-population", "8"])
-    settings = run.strategy_configs(run._options(args))
-    assert settings["pibb"].sigma0 == 0.1 and settings["es"].population == 8
+    for s in registry.STRATEGIES.values():  # every strategy's own settings
+        for f in dataclasses.fields(s.settings):
+            assert f"--{s.prefix}-{f.name.replace('_', '-')}" in flags
+    for f in dataclasses.fields(config_lib.Protocol):
+        assert "--" + f.name.replace("_", "-") in flags
+    for f in dataclasses.fields(config_lib.Execution):
+        assert "--" + f.name.replace("_", "-") in flags
+    # no flag given: exactly the tree's defaults (the experiment's where the tree says so)
+    args = parser.parse_args(["nominal", "--algorithm", ",".join(registry.STRATEGIES)])
+    built = cli_lib.build("nominal", args.algorithm, cli_lib.given(args), None)
+    for m in built.members:
+        assert m.settings == registry.get(m.strategy).settings()
+        assert m == experiments.config("nominal", m.strategy, backend=built.backend)
+    assert built.execution == Execution() and built.seed == 0
+    assert built.seeds == config_lib.default_seeds(built.backend)
+    args = parser.parse_args(["nominal", "--algorithm", "ea,pibb,open_es", "--pibb-sigma0", "0.1",
+                              "--open-es-population", "8", "--noise", "state"])  # fmt: skip
+    built = cli_lib.build("nominal", args.algorithm, cli_lib.given(args), None)
+    by = {m.strategy: m for m in built.members}
+    assert by["pibb"].settings.sigma0 == 0.1 and by["open_es"].settings.population == 8
+    assert by["ea"].settings == registry.get("ea").settings()
+    assert {m.protocol.noise for m in built.members} == {"state"}
+    assert all(o.flag in flags for o in cli_lib.options())
 
 
 def test_bad_strategy_setting_names_its_flag(tmp_path, capsys):

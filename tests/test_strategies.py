@@ -1,14 +1,17 @@
 """One contract for every registered strategy (the paper's two and evosax's baselines)."""
 
+import dataclasses
 import functools
+import json
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpgjax import trainer
-from cpgjax.algorithms import registry
+from cpgjax import experiments, fields, run
+from cpgjax.algorithms import Algorithm, Ask, registry, summarise
+from cpgjax.config import Execution
 
 DIM = 12
 
@@ -23,9 +26,8 @@ def build(name):
     s = registry.STRATEGIES[name]
     if not s.available():
         pytest.skip(f"{name} needs {s.requires}")
-    config = trainer.TrainConfig("nominal", name, backend="mujoco")
-    b = registry.Build(config, lambda k: jax.random.normal(k, (DIM,)) - 1.0, lambda t: t, 0, DIM)
-    return s.make(b)
+    b = registry.Build(lambda k: jax.random.normal(k, (DIM,)) - 1.0, lambda t: t, 0, DIM)
+    return s.make(s.settings(), b)
 
 
 def scanner(alg):
@@ -73,10 +75,10 @@ def test_baselines_train_on_real_physics_together_and_resume(resumes_exactly):
     if not all(registry.STRATEGIES[n].available() for n in names):
         pytest.skip("evosax is not installed")
     configs = [
-        trainer.TrainConfig("alternating_noisy", n, generations=3, steps=10, backend="mujoco")
+        experiments.config("alternating_noisy", n, generations=3, steps=10, backend="mujoco")
         for n in names
     ]
-    whole, _ = resumes_exactly(configs, 2, chunk=1)
+    whole, _ = resumes_exactly(configs, 2, execution=Execution(chunk=1))
     for w in whole:
         assert w.best_params.shape == (1, 120)  # fixed centres, like PI^BB
         assert w.env_steps[-1] == 3 * 20 * 10  # 20 episodes a generation: Algorithm 1's
@@ -89,3 +91,52 @@ def test_unknown_and_unavailable_strategy(monkeypatch):
     monkeypatch.setattr(registry.Strategy, "available", lambda self: self.requires is None)
     with pytest.raises(ValueError, match=r"needs the evosax package: pip install 'cpgjax\["):
         registry.get("snes")
+
+
+# -- a new strategy is one module and one registry line ---------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class HillSettings(fields.Checked):
+    """A throwaway strategy's own settings."""
+
+    step: float = fields.setting(0.3, "std of the one candidate's perturbation", low=0.0, high=10.0)
+    tries: int = fields.setting(4, "candidates per generation", low=1, high=100)
+
+
+def _hill(settings: HillSettings, b: registry.Build) -> Algorithm:
+    """Keep the best of ``tries`` perturbations of the current point (a test strategy)."""
+
+    def init(key):
+        return (b.init_theta(key), jnp.float32(-jnp.inf))
+
+    def ask(state, key):
+        k_eps, k_eval = jax.random.split(key)
+        eps = settings.step * jax.random.normal(k_eps, (settings.tries, state[0].shape[0]))
+        return Ask(state[0] + eps, k_eval)
+
+    def tell(state, q, f):
+        i = jnp.argmax(jnp.where(jnp.isnan(f), -jnp.inf, f))
+        return (q.candidates[i], f[i]), summarise(f)
+
+    return Algorithm("hill", init, ask, tell, lambda s: s[0], settings.tries)
+
+
+def test_a_new_strategy_with_its_own_settings_trains_from_the_cli(tmp_path, monkeypatch):
+    monkeypatch.setitem(
+        registry.STRATEGIES, "hill", registry.Strategy("hill", "Hill", HillSettings, _hill)
+    )
+    out = tmp_path / "run"
+    args = ["nominal", "--algorithm", "hill,pibb", "--hill-step", "0.2", "--hill-tries", "6",
+            "--generations", "2", "--steps", "10", "--seeds", "1", "--eval-episodes", "1",
+            "--quiet", "--backend", "mujoco", "--out", str(out)]  # fmt: skip
+    assert run.main(args) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["algorithms"]["hill"]["settings"] == {"step": 0.2, "tries": 6}
+    assert summary["algorithms"]["hill"]["env_steps_per_seed"] == 2 * 6 * 10
+    cfg = json.loads((out / "config.json").read_text())
+    hill = next(m for m in cfg["members"] if m["strategy"] == "hill")
+    assert hill["settings"] == {"step": 0.2, "tries": 6}
+    assert (
+        run.main(["nominal", "--resume", "--quiet", "--out", str(out)]) == 0
+    )  # config.json reads back

@@ -90,7 +90,9 @@ def test_checkpoint_from_another_config_and_corruption(tmp_path):
     c = cfg("pibb", gens=2)
     runner.run(c, [0], tmp_path / "ck")
     other = cfg("pibb", gens=2, settings=pibb.PIBBConfig(sigma0=0.1))
-    with pytest.raises(runner.RunError, match=r"another configuration \(members\[0\].settings.sigma0"):
+    with pytest.raises(
+        runner.RunError, match=r"another configuration \(members\[0\].settings.sigma0"
+    ):
         runner.run(other, [0], tmp_path / "ck", resume=True)
     with pytest.raises(runner.RunError, match="another configuration"):
         runner.run(c, [0, 1], tmp_path / "ck", resume=True)

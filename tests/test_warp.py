@@ -7,8 +7,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpgjax import cpg, physics, rbfn, trainer
+from cpgjax import cpg, experiments, physics, rbfn
 from cpgjax import halfcheetah as hc
+from cpgjax.config import Execution
 
 pw = pytest.importorskip("cpgjax.physics.warp", reason="warp-lang is not installed")
 
@@ -74,8 +75,8 @@ def test_diverged_and_overflowed_episodes_are_nan(monkeypatch, caplog):
 
 
 def test_trainer_on_warp_resumes_exactly(resumes_exactly):
-    config = trainer.TrainConfig("nominal", "pibb", generations=4, steps=15, backend="warp")
-    (whole,), _ = resumes_exactly([config], 2, chunk=2)
+    config = experiments.config("nominal", "pibb", generations=4, steps=15, backend="warp")
+    (whole,), _ = resumes_exactly([config], 2, execution=Execution(chunk=2))
     assert np.all(np.isfinite(whole.best))
 
 
@@ -118,7 +119,7 @@ def test_mjx_while_linesearch_is_bit_identical_to_mjx_own():
 
 
 def test_engine_options_are_configuration_not_process_state():
-    from cpgjax import runner, trainer
+    from cpgjax.config import fingerprint_of
     from cpgjax.physics import mjx as pm
 
     few = physics.EngineOptions(mjx=physics.MJXOptions(iterations=3, ls_iterations=2))
@@ -126,14 +127,15 @@ def test_engine_options_are_configuration_not_process_state():
         pm.model(hc.HALF_CHEETAH, few.mjx).opt.iterations,
         pm.model(hc.HALF_CHEETAH).opt.iterations,
     ) == (3, 100)
-    base = trainer.TrainConfig("nominal", "ea", backend="mjx")
-    cut = trainer.TrainConfig("nominal", "ea", backend="mjx", engine=few)
+    base = experiments.config("nominal", "ea", backend="mjx")
+    cut = experiments.config("nominal", "ea", backend="mjx", engine=few)
     assert cut.eval_config.engine == few and base.eval_config.engine == physics.EngineOptions()
-    assert runner.fingerprint(cut, [0])["mjx"]["iterations"] == 3
-    assert runner.fingerprint(base, [0]) != runner.fingerprint(cut, [0])
+    fp = fingerprint_of([cut], [0])
+    assert fp["members"][0]["engine"]["mjx"]["iterations"] == 3
+    assert fp["digest"] != fingerprint_of([base], [0])["digest"]
     # on the C engine the mjx settings change nothing, so they do not change the fingerprint
-    c_base = trainer.TrainConfig("nominal", "ea", backend="mujoco")
-    c_cut = trainer.TrainConfig("nominal", "ea", backend="mujoco", engine=few)
-    assert runner.fingerprint(c_base, [0]) == runner.fingerprint(c_cut, [0])
-    with pytest.raises(ValueError, match="mjx iterations=0 is out of range"):
+    c_base = experiments.config("nominal", "ea", backend="mujoco")
+    c_cut = experiments.config("nominal", "ea", backend="mujoco", engine=few)
+    assert fingerprint_of([c_base], [0]) == fingerprint_of([c_cut], [0])
+    with pytest.raises(ValueError, match="iterations=0 is out of range"):
         physics.MJXOptions(iterations=0)

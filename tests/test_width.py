@@ -2,7 +2,9 @@
 
 XLA:CPU fused the motor layer's ``tanh(k @ w.T)`` into one YNNPACK kernel at some batch
 widths only, which rounded ``tanh`` differently: actions 1 ulp apart at width 1 and 3,
-and PI^BB runs (whose update is continuous in the returns) drifted apart.
+and PI^BB runs (whose update is continuous in the returns) drifted apart.  Here one
+seed's kernel values (candidates x steps x 20) reach 4096, as in every 1000-step run;
+see :func:`cpgjax.rbfn.motor` for the smaller batches.
 """
 
 import dataclasses

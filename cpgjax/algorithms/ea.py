@@ -69,7 +69,7 @@ import jax
 import jax.numpy as jnp
 
 from cpgjax.algorithms import Algorithm, Ask, Metrics, rank_key, summarise
-from cpgjax.fields import Checked, setting
+from cpgjax.fields import Checked, check_value, setting
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,8 +166,7 @@ def truncate(population: jax.Array, f: jax.Array, n: int) -> tuple[jax.Array, ja
 
 
 def _check(name: str, value: str, allowed: tuple[str, ...]) -> None:
-    if value not in allowed:
-        raise ValueError(f"{name}={value!r} is unknown; allowed: {', '.join(allowed)}")
+    check_value(name, value, {"choices": allowed})
 
 
 def make(

@@ -20,6 +20,7 @@ import mujoco
 import numpy as np
 from mujoco import rollout
 
+from cpgjax import fields
 from cpgjax.physics import EngineOptions, Morphology, Terms
 
 CHUNK = 512
@@ -32,9 +33,11 @@ def num_threads() -> int:
     """Threads for the C engine: ``CPGJAX_THREADS`` or every core this process may use."""
     env = os.environ.get("CPGJAX_THREADS")
     if env:
-        n = int(env)
-        if n < 1:
-            raise ValueError(f"CPGJAX_THREADS={env!r} is out of range; allowed: >= 1")
+        try:
+            n = int(env)
+        except ValueError:
+            raise ValueError(f"CPGJAX_THREADS={env!r} is not an integer") from None
+        fields.check_range("CPGJAX_THREADS", n, low=1, high=4096)
         return n
     try:
         return len(os.sched_getaffinity(0))

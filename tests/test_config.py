@@ -1,0 +1,107 @@
+"""One configuration tree: config.json, the fingerprint and the CLI come from it; old runs migrate."""
+
+import csv
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from cpgjax import config, experiments, fields, physics, run
+
+DATA = Path(__file__).parent / "data" / "v1"
+
+
+def cli(*args):
+    return run.main([str(a) for a in args])
+
+
+def rows(path):
+    with open(path) as f:
+        return [r[:7] for r in csv.reader(f)]
+
+
+def test_a_first_format_run_resumes_to_its_own_numbers(tmp_path):
+    # tests/data/v1/run_g2 was written before the configuration tree (flat config.json,
+    # first-format fingerprints); metrics_g4.csv is the same run carried to 4 generations
+    # by that version.  Resumed now, it continues bit for bit.
+    out = tmp_path / "run"
+    shutil.copytree(DATA / "run_g2", out)
+    assert cli("alternating_noisy", "--resume", "--generations", 4, "--quiet", "--out", out) == 0
+    assert rows(out / "metrics.csv") == rows(DATA / "metrics_g4.csv")
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["format"] == config.FORMAT and saved["legacy_fingerprint"]["members"]
+    assert cli("alternating_noisy", "--resume", "--generations", 5, "--quiet", "--out", out) == 0
+    assert len(rows(out / "metrics.csv")) == 1 + 2 * 2 * 5  # and resumes again in the new format
+
+
+def test_config_json_round_trip_and_fingerprint():
+    members = tuple(
+        experiments.config("alternating", s, steps=50, backend="mujoco") for s in ("ea", "pibb")
+    )
+    run_cfg = config.RunConfig(name="alternating", members=members, seed=3, seeds=4)
+    data = json.loads(json.dumps(config.to_json(run_cfg)))
+    assert config.from_json(data) == run_cfg
+    fp = config.fingerprint(run_cfg)
+    assert fp["format"] == config.FORMAT and len(fp["digest"]) == 64
+    assert "generations" not in fp["members"][0]  # a run may be continued for longer
+    longer = config.RunConfig(
+        name="alternating", members=tuple(experiments.config("alternating", s, steps=50,
+                                          generations=900, backend="mujoco") for s in ("ea", "pibb")),
+        seed=3, seeds=4,
+    )  # fmt: skip
+    assert config.fingerprint(longer)["digest"] == fp["digest"]
+    other = config.RunConfig(name="alternating", members=members, seed=3, seeds=5)
+    assert config.difference(config.fingerprint(other), fp).startswith("seeds")
+
+
+@pytest.mark.parametrize(
+    "change,words",
+    [
+        (lambda d: [], "config.json=list is of the wrong type"),
+        (lambda d: dict(d, seeds="abc"), "seeds='abc' is of the wrong type; allowed: an integer"),
+        (lambda d: dict(d, seed=1.5), "seed=1.5 is of the wrong type; allowed: an integer"),
+        (lambda d: {**d, "execution": {**d["execution"], "chunk": "10"}}, "execution.chunk='10'"),
+        (lambda d: {**d, "members": [{**d["members"][0], "protocol": {**d["members"][0]["protocol"], "noise": "bogus"}}]}, "protocol.noise='bogus' is unknown; allowed: signal, state"),  # noqa: E501
+        (lambda d: {**d, "members": [{**d["members"][0], "strategy": 5}]}, "strategy=5"),
+        (lambda d: dict(d, colour="red"), "colour='red' is not a setting"),
+        (lambda d: {**d, "members": [{**d["members"][0], "steps": 1e9}]}, "steps=1000000000.0 is of the wrong type"),  # noqa: E501
+    ],
+)
+def test_a_bad_config_json_on_resume_is_one_line(tmp_path, capsys, change, words):
+    out = tmp_path / "run"
+    shutil.copytree(DATA / "run_g2", out)
+    assert cli("alternating_noisy", "--resume", "--quiet", "--out", out) == 0  # now format 2
+    capsys.readouterr()
+    good = json.loads((out / "config.json").read_text())
+    (out / "config.json").write_text(json.dumps(change(good)))
+    assert cli("alternating_noisy", "--resume", "--quiet", "--out", out) == 2
+    err = capsys.readouterr().err.strip()
+    assert words in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_the_backend_is_resolved_once_per_run(tmp_path, monkeypatch):
+    calls = []
+    resolve = physics.resolve
+    monkeypatch.setattr(physics, "resolve", lambda b: calls.append(b) or resolve(b))
+    assert cli("nominal", "--generations", 1, "--steps", 5, "--seeds", 1, "--eval-episodes", 1,
+               "--quiet", "--out", tmp_path / "r") == 0  # fmt: skip
+    assert calls == ["auto"]
+
+
+def test_the_trainer_imports_no_experiment():
+    code = "import sys, cpgjax.trainer; print('cpgjax.experiments' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "False"
+
+
+def test_one_rule_per_setting():
+    with pytest.raises(fields.ConfigError, match=r"^sigma0=inf is out of range; allowed: \[0, 100\]$"):
+        from cpgjax.algorithms import pibb
+
+        pibb.PIBBConfig(sigma0=float("inf"))
+    e = fields.ConfigError("pop_size", 0, ">= 1")
+    assert str(e.renamed("--ea-pop-size")) == "--ea-pop-size=0 is out of range; allowed: >= 1"
+    assert config.Protocol(initial_clamp=False).describe() == "initial_clamp False"

@@ -1,0 +1,98 @@
+"""Studies: several run folders train as one program, each resumable on its own."""
+
+import csv
+import json
+
+import numpy as np
+import pytest
+
+from cpgjax import experiments, runner, study
+from cpgjax.config import Execution, Protocol
+from cpgjax.physics import mujoco_c
+
+STEPS = 15
+
+
+def cfg(alg, gens, **kw):
+    return experiments.config("alternating_noisy", alg, generations=gens, steps=STEPS,
+                              backend="mujoco", **kw)  # fmt: skip
+
+
+def test_parts_of_different_lengths_share_each_physics_call(tmp_path, monkeypatch):
+    short = (cfg("ea", 2), cfg("pibb", 2))
+    long = (cfg("ea", 4, protocol=Protocol(noise="state")), cfg("pibb", 4))
+    calls = []
+    host = mujoco_c._host_terms
+
+    def counted(morph, dtype, a, *rest):
+        calls.append(int(np.prod(a.shape[:-2])))  # episodes in this call (seeds x candidates)
+        return host(morph, dtype, a, *rest)
+
+    monkeypatch.setattr(mujoco_c, "_host_terms", counted)
+    parts = [runner.Part(tmp_path / "a", short), runner.Part(tmp_path / "b", long)]
+    a, b = runner.run_parts(parts, [0], execution=Execution(chunk=1))
+    # both EA populations at once, then one call a generation: both runs, then the long one
+    assert calls == [20, 60, 60, 30, 30]
+    monkeypatch.setattr(mujoco_c, "_host_terms", host)
+    for together, members in ((a, short), (b, long)):
+        alone = runner.run_group(members, [0], tmp_path / f"alone{len(together[0].wall)}")
+        for x, y in zip(together, alone, strict=True):
+            np.testing.assert_array_equal(x.best, y.best)
+            np.testing.assert_array_equal(x.best_params, y.best_params)
+
+
+def read(path):
+    with open(path) as f:
+        return [r[:7] for r in csv.reader(f)]
+
+
+TINY = ["--seeds", "1", "--generations", "3", "--steps", str(STEPS), "--backend", "mujoco",
+        "--only", "paper,state_noise", "--chunk", "1", "--quiet"]  # fmt: skip
+
+
+def test_a_study_stopped_by_its_budget_resumes_to_the_uninterrupted_numbers(tmp_path, capsys):
+    assert study.main(["noise", *TINY, "--out", str(tmp_path / "whole")]) == 0
+    cut = tmp_path / "cut"
+    assert study.main(["noise", *TINY, "--out", str(cut), "--budget-minutes", "1e-6"]) == 3
+    assert "interrupted at generation 1 of 3, 1 of 3 (budget)" in capsys.readouterr().err
+    root = "noise-1seeds-3gens-15steps/mujoco"
+    for name in ("paper", "state_noise"):
+        assert (cut / root / name / "checkpoints").is_dir()
+        assert not (cut / root / name / "summary.json").exists()
+    assert study.main(["noise", *TINY, "--out", str(cut)]) == 0
+    for name in ("paper", "state_noise"):
+        assert read(cut / root / name / "metrics.csv") == read(tmp_path / "whole" / root / name / "metrics.csv")  # noqa: E501
+        summary = json.loads((cut / root / name / "summary.json").read_text())
+        assert set(summary["algorithms"]) == {"ea", "pibb"} and "figure" not in summary
+        assert not (cut / root / name / "reward_curve.png").exists()  # no images in results/
+    # finished runs are skipped: nothing is trained again, nothing changes
+    before = (cut / root / "paper" / "metrics.csv").read_bytes()
+    assert study.main(["noise", *TINY, "--out", str(cut)]) == 0
+    assert "0 run(s) finished now; 2 of 2 finished" in capsys.readouterr().out
+    assert (cut / root / "paper" / "metrics.csv").read_bytes() == before
+
+
+def test_study_list_and_refusals(tmp_path, capsys):
+    assert study.main(["noise", "--list", "--out", str(tmp_path)]) == 0
+    text = capsys.readouterr().out
+    for run in study.get("noise").runs:
+        assert run.name in text
+    assert "150,100,000" in text and "all" in text  # EA 10.01 M + PI^BB 5 M env steps x 10 seeds
+    assert len(study.get("noise").runs) == 3 + len(Protocol.__dataclass_fields__)
+    for args, words in (
+        (["walk"], "unknown study 'walk'; allowed: paper, noise"),
+        (["noise", "--only", "nope"], "noise has no run 'nope'"),
+        (["noise", "--seeds", "0"], "--seeds=0 is out of range; allowed: 1..1,000,000"),
+        (["bodies", "--body", "dog", "--list"], "has no run of that body"),
+    ):
+        assert study.main([*args, "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert words in err and len(err.splitlines()) == 1, err
+
+
+@pytest.mark.parametrize("name", ["paper", "noise", "readings", "strategies", "bodies"])
+def test_every_study_is_defined(name):
+    s = study.get(name)
+    assert s.runs and len({r.name for r in s.runs}) == len(s.runs)
+    for r in s.runs:
+        assert r.members("mujoco", generations=2, steps=5)  # builds and validates
