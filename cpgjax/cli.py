@@ -285,7 +285,8 @@ def build(
                 f"(it trains {', '.join(sorted(trained))})"
             )
     _check_engine_flags(values, run.backend)
-    devices = next((v for o, v in values.items() if o.field.name == "devices"), None)
+    run = dataclasses.replace(run, execution=_replace(run.execution, "execution", values))
+    devices = run.execution.devices
     if devices not in (None, 1) and physics.ENGINES[run.backend].host_callback:
         raise UsageError(
             f"--devices={devices} shards seeds over devices, which the {run.backend} backend "

@@ -534,6 +534,7 @@ def migrate_v1(d: dict, backend: str, reason: str = "") -> RunConfig:
                 settings=entry.settings(**own),
                 body=d.get("morphology"),
                 protocol=protocol,
+                network=rbfn.Network(motor="dot"),  # its numbers: the motor layer as a dot
                 generations=d.get("generations"),
                 steps=d.get("steps"),
                 backend=backend,

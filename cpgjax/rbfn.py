@@ -40,6 +40,13 @@ class Network(Checked):
     )
     init_mean: float = setting(-1.0, "mean of the random init (-1)", low=-100.0, high=100.0)
     init_std: float = setting(1.0, "std of the random init (1)", low=0.0, high=100.0)
+    motor: str = setting(
+        "sum",
+        "how the motor layer sums the kernels: sum, multiply-adds in kernel order (a seed's "
+        "numbers do not depend on how many seeds train with it); dot, a matrix product (runs "
+        "made before the sum; their numbers depend on the batch width on a CPU)",
+        choices=("sum", "dot"),
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,7 +140,7 @@ def kernels(s: jax.Array, centres: jax.Array, gamma: float) -> jax.Array:
     return jnp.exp(-gamma * d2)
 
 
-def motor(k: jax.Array, weights: jax.Array) -> jax.Array:
+def motor(k: jax.Array, weights: jax.Array, how: str = "sum") -> jax.Array:
     """``tanh(k @ weights.T)``: kernel activations ``[..., n_kernels]`` to ``[..., n_outputs]``.
 
     Written as multiply-adds in kernel order, not as a dot: on CPU, XLA hands a dot and
@@ -145,6 +152,8 @@ def motor(k: jax.Array, weights: jax.Array) -> jax.Array:
     reach 4096 (every 1000-step run); from there on all widths agreed in every case
     tried (tests/test_width.py); below it they agree unless the widths straddle it.
     """
+    if how == "dot":  # the first format's numbers (Network.motor)
+        return jnp.tanh(k @ weights.T)
     terms = [k[..., j, None] * weights[:, j] for j in range(k.shape[-1])]
     return jnp.tanh(functools.reduce(operator.add, terms))
 
@@ -152,10 +161,10 @@ def motor(k: jax.Array, weights: jax.Array) -> jax.Array:
 def actions(params: Params, signal: cpg.Signal, config: RBFNConfig = RBFNConfig()) -> jax.Array:
     """Motor commands ``[T, n_outputs]`` in [-1, 1] for one episode's signal."""
     centres = centres_of(params, config)
-    now = motor(kernels(signal.current, centres, config.gamma), params.weights)
+    now = motor(kernels(signal.current, centres, config.gamma), params.weights, config.motor)
     if not config.delayed_kernels or not config.delayed_outputs:
         return now
-    late = motor(kernels(signal.delayed, centres, config.gamma), params.weights)
+    late = motor(kernels(signal.delayed, centres, config.gamma), params.weights, config.motor)
     mask = np.zeros(config.n_outputs, bool)
     mask[list(config.delayed_outputs)] = True
     return jnp.where(mask, late, now)

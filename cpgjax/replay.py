@@ -179,12 +179,13 @@ def check_video_path(path: Path) -> Path:
 
 
 def check_writable(path: Path) -> Path:
-    """``path`` if its folder exists (or can be made) and is writable, else a ValueError."""
-    folder = path.parent
-    while not folder.exists() and folder != folder.parent:
-        folder = folder.parent
-    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
-        raise ValueError(f"cannot write {path}: {folder} is not a writable folder")
+    """``path`` if its folder exists (it is made) and is writable, else a ValueError."""
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+    except OSError as e:
+        raise ValueError(f"cannot write {path}: {e.strerror or e}") from None
+    if not os.access(path.parent, os.W_OK | os.X_OK):
+        raise ValueError(f"cannot write {path}: {path.parent} is not a writable folder")
     return path
 
 

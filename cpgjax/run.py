@@ -224,6 +224,7 @@ def _main(argv) -> int:
         legacy_fingerprint=run.legacy_fingerprint,
     )
     seconds = time.perf_counter() - t0
+    interrupts.check()  # a signal during the last chunk: stop before the evaluation
     if not main:
         return 0
     print(f"trained in {seconds:.1f} s", flush=True)
@@ -269,7 +270,7 @@ def main(argv=None) -> int:
         print(f"\ncpgjax.run: {e}; continue with --resume", file=sys.stderr)
         return interrupts.EXIT_CODES[e.signal] if e.signal else BUDGET_EXIT
     except interrupts.Stopped as e:
-        print(f"\ncpgjax.run: {e}; nothing was trained", file=sys.stderr)
+        print(f"\ncpgjax.run: interrupted ({e}); continue with --resume", file=sys.stderr)
         return e.exit_code
     except KeyboardInterrupt:
         print("\ncpgjax.run: interrupted; continue with --resume", file=sys.stderr)

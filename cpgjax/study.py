@@ -231,6 +231,11 @@ def plan(study: Study, out: Path, backend: str, reason: str, *, seeds: int = SEE
         status, done = "new", 0
         if (folder / "config.json").exists():
             saved = run_cli.load_saved(folder)
+            if saved.legacy_fingerprint is not None:  # a first-format run keeps its numerics
+                cfg = dataclasses.replace(cfg, members=tuple(
+                    dataclasses.replace(m, network=s.network)
+                    for m, s in zip(cfg.members, saved.members, strict=False)
+                ))  # fmt: skip
             diff = config_lib.difference(config_lib.fingerprint(saved), config_lib.fingerprint(cfg))
             if diff:
                 raise ValueError(

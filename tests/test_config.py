@@ -60,14 +60,28 @@ def test_config_json_round_trip_and_fingerprint():
 @pytest.mark.parametrize(
     "change,words",
     [
-        (lambda d: [], "config.json=list is of the wrong type"),
+        (lambda d: [], "config.json='list' is of the wrong type; allowed: a JSON object"),
         (lambda d: dict(d, seeds="abc"), "seeds='abc' is of the wrong type; allowed: an integer"),
         (lambda d: dict(d, seed=1.5), "seed=1.5 is of the wrong type; allowed: an integer"),
         (lambda d: {**d, "execution": {**d["execution"], "chunk": "10"}}, "execution.chunk='10'"),
-        (lambda d: {**d, "members": [{**d["members"][0], "protocol": {**d["members"][0]["protocol"], "noise": "bogus"}}]}, "protocol.noise='bogus' is unknown; allowed: signal, state"),  # noqa: E501
+        (
+            lambda d: {
+                **d,
+                "members": [
+                    {
+                        **d["members"][0],
+                        "protocol": {**d["members"][0]["protocol"], "noise": "bogus"},
+                    }
+                ],
+            },
+            "protocol.noise='bogus' is unknown; allowed: signal, state",
+        ),  # noqa: E501
         (lambda d: {**d, "members": [{**d["members"][0], "strategy": 5}]}, "strategy=5"),
         (lambda d: dict(d, colour="red"), "colour='red' is not a setting"),
-        (lambda d: {**d, "members": [{**d["members"][0], "steps": 1e9}]}, "steps=1000000000.0 is of the wrong type"),  # noqa: E501
+        (
+            lambda d: {**d, "members": [{**d["members"][0], "steps": 1e9}]},
+            "steps=1000000000.0 is of the wrong type",
+        ),  # noqa: E501
     ],
 )
 def test_a_bad_config_json_on_resume_is_one_line(tmp_path, capsys, change, words):
@@ -98,7 +112,9 @@ def test_the_trainer_imports_no_experiment():
 
 
 def test_one_rule_per_setting():
-    with pytest.raises(fields.ConfigError, match=r"^sigma0=inf is out of range; allowed: \[0, 100\]$"):
+    with pytest.raises(
+        fields.ConfigError, match=r"^sigma0=inf is out of range; allowed: \[0, 100\]$"
+    ):
         from cpgjax.algorithms import pibb
 
         pibb.PIBBConfig(sigma0=float("inf"))

@@ -123,7 +123,7 @@ def test_every_seed_has_its_own_key():
         (["--eval-episodes", 10**9], ["--eval-episodes=1000000000", "allowed"]),
         (["--window", 2**70], ["--window=1180591620717411303424 is out of range"]),
         (["--devices", 2], ["--devices=2 shards seeds over devices", "allowed: --devices 1"]),
-        (["--devices", 0], ["--devices=0 is out of range; allowed: 1..65,536"]),
+        (["--devices", 0], ["--devices=0 is out of range; allowed: 1..65536"]),
         (["--algorithm", "ea,cma"], ["--algorithm: unknown algorithm 'cma'; allowed: ea, pibb"]),
     ],
 )
@@ -142,7 +142,7 @@ def test_empty_out_is_refused(capsys):
 def test_out_that_cannot_be_written(tmp_path, capsys):
     (tmp_path / "file").write_text("x")
     one_line_error(
-        capsys, cli("nominal", *TINY, "--out", tmp_path / "file" / "run"), "not writable"
+        capsys, cli("nominal", *TINY, "--out", tmp_path / "file" / "run"), "file is a file"
     )
 
 
@@ -157,7 +157,8 @@ def test_out_that_cannot_be_written(tmp_path, capsys):
         (["--algorithm", "both"], "a resumed run keeps its strategies"),
         (["--generations", "2"], "past the requested 2"),
         (["--protocol", "authors-code"], "another configuration"),
-        (["--mutation-sigma", "0.02"], "another configuration"),
+        (["--mutation-sigma", "0.02"], "which this run does not train (it trains pibb)"),
+        (["--pibb-sigma0", "0.02"], "another configuration (members[0].settings.sigma0"),
     ],
 )
 def test_refused_resume_changes_nothing(finished, tmp_path, capsys, args, word):
@@ -312,5 +313,7 @@ def test_every_setting_is_a_flag_with_the_trees_default(tmp_path):
 
 
 def test_bad_strategy_setting_names_its_flag(tmp_path, capsys):
-    code = cli("nominal", *TINY, "--ea-mutation-fraction", 0, "--out", tmp_path / "r")
+    code = cli(
+        "nominal", *TINY, "--algorithm", "ea", "--ea-mutation-fraction", 0, "--out", tmp_path / "r"
+    )
     one_line_error(capsys, code, "--ea-mutation-fraction=0.0 is out of range; allowed: (0, 1]")

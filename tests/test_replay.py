@@ -79,7 +79,7 @@ def test_bad_replay_options_before_any_work(run_dir, capsys, args, words):
 @pytest.mark.parametrize(
     "content,words",
     [
-        ("[]", "config.json=list is of the wrong type"),
+        ("[]", "is of the wrong type; allowed: a JSON object"),
         ('{"format": 2}', "members"),
         ('{"experiment": "nominal"}', "format=None is missing"),
     ],
