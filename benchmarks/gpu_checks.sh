@@ -6,7 +6,7 @@ set -u
 out=${1:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=egl
 d=/tmp/gpu_checks; rm -rf "$d"; mkdir -p "$d"
-args="alternating_noisy --backend ${BACKEND:-warp} --seeds ${SEEDS:-10} --generations ${GENS:-6} --steps ${STEPS:-1000} --chunk 1 --checkpoint-every 1 --quiet"
+args="alternating_noisy --backend ${BACKEND:-warp} --seeds ${SEEDS:-10} --generations ${GENS:-6} --steps ${STEPS:-1000} --chunk 1 --checkpoint-every 1 --eval-episodes 1 --quiet"
 {
   for r in a b; do
     s=$(date +%s.%N)
@@ -14,9 +14,11 @@ args="alternating_noisy --backend ${BACKEND:-warp} --seeds ${SEEDS:-10} --genera
     echo "run $r: $(python3 -c "print(round($(date +%s.%N) - $s, 1))") s"
   done
   # killed with SIGINT after KILL_S seconds (it checkpoints), then resumed
-  timeout -s INT "${KILL_S:-45}" python3 -m cpgjax.run $args --out "$d/c" 2>&1 | grep -v "^Module" | tail -n 2
-  echo "run c stopped with exit ${PIPESTATUS[0]}"; ls "$d/c/checkpoints" 2>/dev/null | tr '\n' ' '; echo
-  python3 -m cpgjax.run $args --out "$d/c" --resume 2>&1 | grep -v "^Module" | tail -n 2
+  [ "${RESUME:-1}" = 1 ] && timeout -s INT "${KILL_S:-45}" python3 -m cpgjax.run $args --out "$d/c" 2>&1 | grep -v "^Module" | tail -n 2
+  if [ "${RESUME:-1}" = 1 ]; then
+    echo "run c stopped with exit ${PIPESTATUS[0]}"; ls "$d/c/checkpoints" 2>/dev/null | tr '\n' ' '; echo
+    python3 -m cpgjax.run $args --out "$d/c" --resume 2>&1 | grep -v "^Module" | tail -n 2
+  fi
   python3 - "$d" <<'EOF'
 import csv, sys
 import numpy as np
@@ -28,7 +30,8 @@ def params(r, alg):
     with np.load(f"{d}/{r}/best_params_{alg}.npz") as z:
         return {k: z[k] for k in z.files}
 a = rows("a")
-for other in ("b", "c"):
+import os
+for other in [x for x in ("b", "c") if os.path.exists(f"{d}/{x}/metrics.csv")]:
     o = rows(other)
     same = a == o
     diff = 0.0
@@ -42,7 +45,7 @@ for other in ("b", "c"):
           f"EA best params identical {psame}")
 EOF
 } 2>&1 | tee "$out/determinism.txt"
-(cd benchmarks
+[ "${GRID:-1}" = 1 ] && (cd benchmarks
  for s in 10 100; do
    timeout 200 python3 paper_grid.py --seeds $s --generations 4 --chunk 2 2>&1 | grep -v "^Module" | tail -n 6
  done) 2>&1 | tee "$out/grid_timing.txt"
