@@ -29,68 +29,13 @@ from pathlib import Path
 
 import numpy as np
 
-from cpgjax import interrupts
+from cpgjax import claims, interrupts
 
-FIGURE = {
-    "nominal_fixed": "fig5a",
-    "nominal": "fig5b",
-    "alternating": "fig6",
-    "alternating_noisy": "fig7",
-}  # noqa: E501
+FIGURE = {"nominal_fixed": "fig5a", "nominal": "fig5b", "alternating": "fig6",
+          "alternating_noisy": "fig7"}  # fmt: skip
 SWEEP = (0.0, 0.025, 0.05, 0.1, 0.2)
-PROVISIONAL = 10
 METRICS = {"experiment": str, "algorithm": str, "seed": int, "generation": int, "best": float,
            "mean": float, "env_steps": int, "wall_seconds": float}  # fmt: skip
-AUTHORS = {  # the authors' logged best at generation 500 (their results/*.csv; SPEC.md §8)
-    ("nominal_fixed", "ea"): "567 (20 % / σ 0.02 mutation)",
-    ("nominal", "ea"): "962",
-    ("alternating", "ea"): "1007",
-    ("alternating_noisy", "ea"): "1129",
-    ("alternating_noisy", "pibb"): "51 (−39 at epoch 150)",
-}
-
-
-@dataclasses.dataclass(frozen=True)
-class Claim:
-    """A claim of the paper, and the rule that decides it from per-seed final rewards."""
-
-    figure: str
-    experiment: str
-    text: str
-    kind: str  # above, below, near: strategy a against value; less, greater, equal: a - b
-    a: str
-    b: str | None = None
-    value: float | None = None
-    margin: float = 0.0  # near: fraction of value; equal: fraction of b's mean
-
-
-CLAIMS = (
-    Claim("5a", "nominal_fixed", "EA (fixed centres) below PI^BB", "less", "ea", "pibb"),
-    Claim("5b", "nominal", "EA matches PI^BB", "equal", "ea", "pibb", margin=0.2),
-    Claim("6", "alternating", "EA above 1000", "above", "ea", value=1000),
-    Claim("6", "alternating", "PI^BB stuck near 400", "near", "pibb", value=400, margin=0.25),
-    Claim(
-        "7",
-        "alternating_noisy",
-        "EA ≈ 1200 within 500 generations",
-        "near",
-        "ea",
-        value=1200,
-        margin=0.2,
-    ),  # noqa: E501
-    Claim("7", "alternating_noisy", "PI^BB: no meaningful locomotion", "below", "pibb", value=100),
-    Claim("7", "alternating_noisy", "EA beats PI^BB under noise", "greater", "ea", "pibb"),
-)
-RULES = (
-    "Verdicts, from the 95% interval over seeds (Student t; Welch's for a difference): "
-    "*above/below X*: reproduced when the whole interval is on the claimed side of X, not "
-    "reproduced when it is wholly on the other; *near X*: reproduced when the interval lies "
-    "within the stated margin of X, not reproduced when it lies wholly outside it; *A below / "
-    "beats B*: the interval of A − B on the claimed side of 0 (or wholly on the other); *A "
-    "matches B*: the interval of A − B within ±20 % of B's mean (or wholly outside it); "
-    "anything else is undecided.  'No meaningful locomotion' is read as a final best reward "
-    "below 100 (about 0.1 m/s over 50 s).  Rows with fewer than 10 seeds are provisional."
-)
 
 
 @dataclasses.dataclass
@@ -137,14 +82,15 @@ class Record:
 
 
 def load_metrics(path: Path) -> tuple[dict, dict, np.ndarray]:
-    """``({strategy: best[S, G]}, {strategy: env_steps[G]}, wall[G])`` of a metrics.csv, strictly."""
+    """``({strategy: best[S, G]}, {strategy: env_steps[G]}, wall[G])`` of a metrics.csv
+    (strict: a missing, repeated or out-of-order generation is a BadFile)."""
     from cpgjax import io
 
     cols = io.read_csv(path, METRICS)
     per: dict[str, dict[int, dict[int, tuple]]] = {}
     for i, (alg, seed, g) in enumerate(
         zip(cols["algorithm"], cols["seed"], cols["generation"], strict=True)
-    ):  # noqa: E501
+    ):
         rows = per.setdefault(alg, {}).setdefault(seed, {})
         if g in rows:
             raise io.BadFile(f"{path} line {i + 2}: {alg} seed {seed} generation {g} appears twice")
@@ -191,60 +137,7 @@ def discover(paths: list[Path]) -> list[Record]:
     return records
 
 
-# -- verdicts ---------------------------------------------------------------------------
-
-
-def judge(claim: Claim, rec: Record) -> dict | None:
-    """The row of ``claim`` for one reading, or None when the run lacks its strategies."""
-    from cpgjax import stats
-
-    if claim.a not in rec.best or (claim.b and claim.b not in rec.best):
-        return None
-    a = rec.final(claim.a)
-    sa = stats.summary(a)
-    row = {"n": sa["n"], "a": sa, "b": None, "diff": None}
-    if claim.b:
-        b = rec.final(claim.b)
-        row["b"] = stats.summary(b)
-        d = stats.difference(a, b)
-        row["diff"] = d
-        lo, hi = d["mean"] - d["ci95"], d["mean"] + d["ci95"]
-        row["n"] = min(d["n"])
-        if claim.kind == "equal":
-            m = claim.margin * abs(row["b"]["mean"])
-            verdict = _interval(lo, hi, -m, m)
-        else:
-            verdict = _side(lo, hi, 0.0, claim.kind == "greater")
-    else:
-        lo, hi = sa["mean"] - sa["ci95"], sa["mean"] + sa["ci95"]
-        if claim.kind == "near":
-            verdict = _interval(
-                lo, hi, claim.value * (1 - claim.margin), claim.value * (1 + claim.margin)
-            )  # noqa: E501
-        else:
-            verdict = _side(lo, hi, claim.value, claim.kind == "above")
-    row["verdict"] = verdict + (" (provisional)" if row["n"] < PROVISIONAL else "")
-    return row
-
-
-def _side(lo: float, hi: float, x: float, above: bool) -> str:
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        return "undecided"
-    if (lo > x) if above else (hi < x):
-        return "reproduced"
-    if (hi < x) if above else (lo > x):
-        return "not reproduced"
-    return "undecided"
-
-
-def _interval(lo: float, hi: float, a: float, b: float) -> str:
-    if not (np.isfinite(lo) and np.isfinite(hi)):
-        return "undecided"
-    if a <= lo and hi <= b:
-        return "reproduced"
-    if hi < a or lo > b:
-        return "not reproduced"
-    return "undecided"
+# -- tables ---------------------------------------------------------------------------------
 
 
 def _ci(s: dict | None) -> str:
@@ -255,27 +148,26 @@ def _ci(s: dict | None) -> str:
 
 
 def claims_table(records: list[Record]) -> list[str]:
+    """A row per claim and reading (Half Cheetah runs of the claim's experiment)."""
     lines = [
         "| Fig. | claim | reading | seeds | EA / A | PI^BB / B | A − B | verdict | authors' log |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
-    for c in CLAIMS:
-        rows = [
-            (r, judge(c, r))
-            for r in records
-            if r.experiment == c.experiment and r.body == "half_cheetah"
-        ]  # noqa: E501
-        rows = [(r, x) for r, x in rows if x is not None]
+    for c in claims.CLAIMS:
+        authors = claims.AUTHORS.get((c.experiment, c.a), "—")
+        rows = []
+        for r in records:
+            if r.experiment == c.experiment and r.body == "half_cheetah":
+                x = claims.judge(c, {s: r.final(s) for s in r.best})
+                rows += [(r, x)] if x is not None else []
         if not rows:
             lines.append(
-                f"| {c.figure} | {c.text} | no run yet | 0 | | | | undecided | {AUTHORS.get((c.experiment, c.a), '—')} |"
-            )  # noqa: E501
-        for r, x in rows:
-            lines.append(
-                f"| {c.figure} | {c.text} | {r.reading} | {x['n']} | {_ci(x['a'])} | "
-                f"{_ci(x['b'])} | {_ci(x['diff'])} | {x['verdict']} | "
-                f"{AUTHORS.get((c.experiment, c.a), '—')} |"
+                f"| {c.figure} | {c.text} | no run yet | 0 | | | | undecided | {authors} |"
             )
+        for r, x in rows:
+            cells = [c.figure, c.text, r.reading, x["n"], _ci(x["a"]), _ci(x["b"]),
+                     _ci(x["diff"]), x["verdict"], authors]  # fmt: skip
+            lines.append("| " + " | ".join(map(str, cells)) + " |")
     return lines
 
 
@@ -298,9 +190,8 @@ def strategies_table(records: list[Record]) -> list[str]:
             g = int(np.searchsorted(r.env_steps[s], budget))
             equal = plots.rolling_mean(best[:, : g + 1], r.window)[:, -1]
             f = stats.summary(r.final(s))
-            lines.append(
-                f"| {s} | {f['n']} | {_ci(f)} | {_ci(stats.summary(equal))} | {per_gen:.2f} (shared) |"
-            )  # noqa: E501
+            cells = [s, f["n"], _ci(f), _ci(stats.summary(equal)), f"{per_gen:.2f} (shared)"]
+            lines.append("| " + " | ".join(map(str, cells)) + " |")
         lines.append("")
     return lines
 
@@ -368,14 +259,18 @@ def speed_table(records: list[Record]) -> list[str]:
             sum((s[-1] - (s[-2] if len(s) > 1 else 0)) for s in r.env_steps.values())
             * seeds
             / r.members[0].steps
-        )  # noqa: E501
+        )
         rate = sum(s[-1] for s in r.env_steps.values()) * seeds / r.wall[-1]
         device = r.summary.get("device", "?")
-        lines.append(
-            f"| `{r.label}` | {r.run.backend} | {device} | {seeds} | {episodes:.0f} | {per_gen:.2f} | {rate:,.0f} |"
-        )  # noqa: E501
-    lines += ["", "The authors' implementation (a Python loop over `env.step`): about 59 s a "
-              "generation, 340 env steps/s, measured on the project's 2-core machine.", ""]  # fmt: skip
+        cells = [f"`{r.label}`", r.run.backend, device, seeds, f"{episodes:.0f}",
+                 f"{per_gen:.2f}", f"{rate:,.0f}"]  # fmt: skip
+        lines.append("| " + " | ".join(map(str, cells)) + " |")
+    lines += [
+        "",
+        "The authors' implementation (a Python loop over `env.step`): about 59 s a generation, "
+        "340 env steps/s, measured on the project's 2-core machine.",
+        "",
+    ]
     return lines
 
 
@@ -399,7 +294,7 @@ def signal_figures(out: Path) -> list[Path]:
         "nominal, noise sigma 0.05": np.asarray(
             cpg.set_signal(jax.random.key(0), tab, 0, 120, 0.05).current
         )
-    }  # noqa: E501
+    }
     plots.cpg_signals(out / "fig2_cpg_signals.png", sig, "CPG input signals (Fig. 2)")
     plots.cpg_signals(out / "fig3_noisy_signal.png", noisy, "Noisy CPG input (Fig. 3)")
     return [out / "fig2_cpg_signals.png", out / "fig3_noisy_signal.png"]
@@ -427,7 +322,7 @@ def noise_sweep(records: list[Record], levels=SWEEP, episodes: int = 5) -> dict:
             r.summary is None
             or not r.experiment.startswith("alternating")
             or r.body != "half_cheetah"
-        ):  # noqa: E501
+        ):
             continue
         for m in r.members:
             p = r.folder / f"best_params_{m.strategy}.npz"
@@ -435,8 +330,9 @@ def noise_sweep(records: list[Record], levels=SWEEP, episodes: int = 5) -> dict:
                 continue
             interrupts.check()
             ec = dc.replace(m.eval_config, backend="mujoco")
-            rows = evaluate.assess(ec, jax.numpy.asarray(io.read_npz(p, ("theta",))["theta"]),
-                                   jax.random.key(7), episodes=episodes, noise_levels=levels)  # fmt: skip
+            theta = jax.numpy.asarray(io.read_npz(p, ("theta",))["theta"])
+            key = jax.random.key(7)
+            rows = evaluate.assess(ec, theta, key, episodes=episodes, noise_levels=levels)
             res[f"{r.label}/{m.strategy}"] = {
                 "noise": m.protocol.noise,
                 **{
@@ -444,7 +340,7 @@ def noise_sweep(records: list[Record], levels=SWEEP, episodes: int = 5) -> dict:
                         np.mean([x["mean_return"] for x in rows if x["noise_sigma"] == s])
                     )
                     for s in levels
-                },  # noqa: E501
+                },
             }
     return res
 
@@ -467,7 +363,7 @@ def gaits(records: list[Record], out: Path) -> dict[str, Path]:
             print(
                 f"cpgjax.report: gait not rendered ({str(e).splitlines()[0][:120]})",
                 file=sys.stderr,
-            )  # noqa: E501
+            )
             return written
         name = "fig4_gait" if body == "half_cheetah" else f"gait_{body}"
         written[body] = replay.write_strip(out / f"{name}.png", g.frames, title=f"{r.label} / EA")
@@ -478,7 +374,7 @@ def gaits(records: list[Record], out: Path) -> dict[str, Path]:
 
 def write(
     paths, out: Path, *, markdown: Path | None = None, sweep: bool = True, render: bool = True
-) -> Path:  # noqa: E501
+) -> Path:
     """Write every figure and results.md (``markdown``, default ``out/results.md``)."""
     from cpgjax import io, plots
 
@@ -488,9 +384,10 @@ def write(
     markdown = markdown or out / "results.md"
     rel = lambda p: os.path.relpath(p, markdown.parent)  # noqa: E731
     signal_figures(out)
-    lines = ["# cpgjax results", "", "Generated by `python -m cpgjax.report` from the run folders "
-             f"under {', '.join(f'`{p}`' for p in paths)}; nothing here is typed by hand.", ""]  # fmt: skip
-    lines += ["## The paper's claims", "", *claims_table(records), "", RULES, ""]
+    where = ", ".join(f"`{p}`" for p in paths)
+    lines = ["# cpgjax results", "", f"Generated by `python -m cpgjax.report` from the run "
+             f"folders under {where}; nothing here is typed by hand.", ""]  # fmt: skip
+    lines += ["## The paper's claims", "", *claims_table(records), "", claims.RULES, ""]
     figures = []
     for r in records:
         interrupts.check()
@@ -508,7 +405,7 @@ def write(
     rendered = gaits(records, out) if render else {}
     body_lines = bodies_table(
         records, {b: rel(p) for b, p in rendered.items() if b != "half_cheetah"}
-    )  # noqa: E501
+    )
     if body_lines:
         lines += ["## Other bodies", "", *body_lines]
     lines += ["## Speed", "", *speed_table(records)]
@@ -523,7 +420,7 @@ def write(
             lines += [
                 f"| {k} | {v['noise']} | " + " | ".join(f"{v[str(s)]:.0f}" for s in SWEEP) + " |"
                 for k, v in res.items()
-            ]  # noqa: E501
+            ]
             lines.append("")
     if "half_cheetah" in rendered:
         lines += ["## Learned gait (Fig. 4)", "", f"![gait]({rel(rendered['half_cheetah'])})", "",
@@ -533,13 +430,14 @@ def write(
         "",
         "| run | reading | seeds | generations | steps | backend | device |",
         "|---|---|---|---|---|---|---|",
-    ]  # noqa: E501
+    ]
     for r in records:
         s = next(iter(r.best.values()))
-        device = (r.summary or {}).get("device", "—")
-        lines.append(
-            f"| `{r.label}` | {r.protocol.describe()} | {s.shape[0]} | {s.shape[1]} of {r.members[0].generations} | {r.members[0].steps} | {r.run.backend} | {device} |"
-        )  # noqa: E501
+        m = r.members[0]
+        done = f"{s.shape[1]} of {m.generations}"
+        cells = [f"`{r.label}`", r.protocol.describe(), s.shape[0], done, m.steps, r.run.backend,
+                 (r.summary or {}).get("device", "—")]  # fmt: skip
+        lines.append("| " + " | ".join(map(str, cells)) + " |")
     return io.write_text(markdown, "\n".join(lines) + "\n")
 
 
@@ -552,7 +450,7 @@ def main(argv=None) -> int:
     ap.add_argument("--out", type=Path, default=None, help="figures (default: FIRST_PATH/report)")
     ap.add_argument(
         "--markdown", type=Path, default=None, help="the markdown (default: OUT/results.md)"
-    )  # noqa: E501
+    )
     ap.add_argument("--no-sweep", action="store_true", help="skip the noise-robustness sweep")
     ap.add_argument("--no-render", action="store_true", help="skip rendering the gaits")
     args = ap.parse_args(argv)
@@ -565,7 +463,7 @@ def main(argv=None) -> int:
         if not any(any(p.rglob("metrics.csv")) for p in args.paths):
             raise io.BadFile(
                 f"no run folders under {', '.join(map(str, args.paths))} (no metrics.csv)"
-            )  # noqa: E501
+            )
         if not args.no_render:
             replay.headless_gl()
         path = write(list(args.paths), args.out or args.paths[0] / "report", markdown=args.markdown,

@@ -82,13 +82,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def load_saved(out: Path):
     """The run saved in ``out`` (its config.json, migrated from the first format if need be)."""
-    from cpgjax import checkpoints, cli, io
+    from cpgjax import checkpoints, cli, io, migrate
     from cpgjax import config as config_lib
 
     if not (out / CONFIG_FILE).exists():
         raise cli.UsageError(f"nothing to resume in {out}: no {CONFIG_FILE} there")
     data = io.read_json(out / CONFIG_FILE)
-    if config_lib.is_v1(data):
+    if migrate.is_v1(data):
         found = checkpoints.steps(out / "checkpoints")
         backend = None  # the backend its numbers were made on: its checkpoints say, or its summary
         if found:
@@ -99,7 +99,7 @@ def load_saved(out: Path):
         from cpgjax import physics
 
         backend = backend or physics.resolve(data.get("backend") or "auto")[0]
-        return config_lib.migrate_v1(data, backend, "migrated from the first format")
+        return migrate.migrate_v1(data, backend, "migrated from the first format")
     return config_lib.from_json(data, str(out / CONFIG_FILE))
 
 

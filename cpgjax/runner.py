@@ -69,6 +69,7 @@ class Part:
     checkpoint_dir: Path
     members: tuple[TrainConfig, ...]
     legacy_fingerprint: dict | None = None
+    meta: dict = dataclasses.field(default_factory=dict)  # written with every checkpoint
 
     @property
     def generations(self) -> int:
@@ -114,12 +115,10 @@ def run(config: TrainConfig, seeds, checkpoint_dir: Path, **kw) -> RunResult:
     return run_group([config], seeds, checkpoint_dir, **kw)[0]
 
 
-def run_group(configs, seeds, checkpoint_dir: Path, *, legacy_fingerprint=None, **kw):
-    """Train several members together, one checkpoint folder for all (see :func:`run_parts`).
-
-    Returns one :class:`RunResult` per member, in order.
-    """
-    part = Part(checkpoint_dir, tuple(configs), legacy_fingerprint)
+def run_group(configs, seeds, checkpoint_dir: Path, *, legacy_fingerprint=None, meta=None, **kw):
+    """Train several members together, one checkpoint folder for all (see :func:`run_parts`;
+    ``meta``: more to write with every checkpoint).  One :class:`RunResult` per member."""
+    part = Part(checkpoint_dir, tuple(configs), legacy_fingerprint, dict(meta or {}))
     return run_parts([part], seeds, **kw)[0]
 
 
@@ -166,156 +165,176 @@ def run_parts(
     generation 0 where none was written yet).  ``on_ready()`` is called once every
     checkpoint is verified, before any work (the CLI writes its config there: a refused
     resume changes nothing on disk); ``on_finished(index, results)`` as soon as a part is
-    done.  ``stop_after`` (generations) stops every part there (tests).  Returns one list
-    of :class:`RunResult` per part.
+    done.  ``should_stop()`` returns a reason to stop (a time budget) or None;
+    ``stop_after`` (generations) stops every part there (tests).  Returns one list of
+    :class:`RunResult` per part.
     """
-    seeds = [int(s) for s in seeds]
-    members = tuple(m for p in parts for m in p.members)
-    trainer_lib.check_group(members, same_generations=False)
-    for p in parts:
-        trainer_lib.check_group(p.members)
-    block = distributed.local_block(len(seeds))
-    local = np.asarray(seeds[block])
-    devices = execution.devices
-    if physics.ENGINES[members[0].backend].host_callback:
-        if devices not in (None, 1):
-            raise RunError(
-                f"devices={devices} shards seeds over devices, which the {members[0].backend} "
-                "backend does not use: it simulates each generation in one host call (every "
-                "core, or one GPU); allowed: devices=1"
-            )
-        devices = 1
-    devs = distributed.devices_for(len(local), devices)
-    groups: dict[tuple[int, ...], trainer_lib.Group] = {}
+    program = _Program(parts, [int(s) for s in seeds], execution, progress_fn, on_finished)
+    program.start(resume, on_ready)
+    with interrupts.handled():
+        while program.unfinished:
+            n = program.chunk(stop_after)
+            stop = interrupts.requested() or (should_stop() if should_stop else None)
+            if stop_after is not None and any(
+                t.done >= stop_after and t.unfinished for t in program.tracks
+            ):
+                stop = stop or "stop_after"
+            program.after_chunk(n, bool(stop))
+            if stop and program.unfinished:
+                where = ", ".join(f"{t.done} of {t.part.generations}" for t in program.unfinished)
+                raise Interrupted(
+                    f"interrupted at generation {where} ({_why(stop)}); checkpoint saved",
+                    stop if stop in interrupts.SIGNALS else None,
+                )
+    program.report("end")
+    return program.results
 
-    def group(active: tuple[int, ...]) -> trainer_lib.Group:
-        if active not in groups:
-            groups[active] = trainer_lib.make_group([members[i] for i in active])
-        return groups[active]
 
-    tracks, first = [], 0
-    for i, p in enumerate(parts):
-        tracks.append(_Track(p, i, first))
-        first += len(p.members)
-    s = len(seeds)
-    for t in tracks:
-        t.best = np.zeros((len(t.part.members), s, 0), np.float32)
-        t.mean = np.zeros_like(t.best)
-        own = group(tuple(range(t.first, t.first + len(t.part.members))))
-        if resume:
-            t.state = _resume(t, own, seeds, block)
-    if on_ready is not None:
-        on_ready()
-    fresh = [t for t in tracks if t.state is None]
-    if fresh:  # every new part's first populations in one physics call
-        states = group(tuple(i for t in fresh for i in _indices(t))).init(local)
+class _Program:
+    """The parts of one :func:`run_parts` call: their groups, states, histories, events."""
+
+    def __init__(self, parts, seeds, execution, progress_fn, on_finished):
+        self.seeds, self.execution = seeds, execution
+        self.progress_fn, self.on_finished = progress_fn, on_finished
+        self.members = tuple(m for p in parts for m in p.members)
+        trainer_lib.check_group(self.members, same_generations=False)
+        self.tracks, first = [], 0
+        for i, p in enumerate(parts):
+            trainer_lib.check_group(p.members)
+            self.tracks.append(_Track(p, i, first))
+            first += len(p.members)
+        self.block = distributed.local_block(len(seeds))
+        self.local = np.asarray(seeds[self.block])
+        devices = execution.devices
+        if physics.ENGINES[self.members[0].backend].host_callback:
+            if devices not in (None, 1):
+                raise RunError(
+                    f"devices={devices} shards seeds over devices, which the "
+                    f"{self.members[0].backend} backend does not use: it simulates each "
+                    "generation in one host call (every core, or one GPU); allowed: devices=1"
+                )
+            devices = 1
+        self.devices = distributed.devices_for(len(self.local), devices)
+        self.groups: dict[tuple[int, ...], trainer_lib.Group] = {}
+        self.algorithms = self.group(tuple(range(len(self.members)))).algorithms
+        self.total = sum(t.part.generations for t in self.tracks)
+        self.results: list[list[RunResult] | None] = [None] * len(parts)
+        self.warned: set = set()
+
+    def group(self, active: tuple[int, ...]) -> trainer_lib.Group:
+        """The compiled group of these members (built once)."""
+        if active not in self.groups:
+            self.groups[active] = trainer_lib.make_group([self.members[i] for i in active])
+        return self.groups[active]
+
+    @property
+    def unfinished(self) -> list[_Track]:
+        return [t for t in self.tracks if t.unfinished]
+
+    def start(self, resume: bool, on_ready) -> None:
+        """Resume every part that can be, then start the others together (one physics call
+        for all their first populations)."""
+        s = len(self.seeds)
+        for t in self.tracks:
+            t.best = np.zeros((len(t.part.members), s, 0), np.float32)
+            t.mean = np.zeros_like(t.best)
+            if resume:
+                t.state = _resume(t, self.group(_indices(t)), self.seeds, self.block)
+        if on_ready is not None:
+            on_ready()
+        fresh = [t for t in self.tracks if t.state is None]
+        if fresh:
+            states = self.group(tuple(i for t in fresh for i in _indices(t))).init(self.local)
+            k = 0
+            for t in fresh:
+                t.state, k = states[k : k + len(t.part.members)], k + len(t.part.members)
+        now = time.perf_counter()
+        for t in self.tracks:
+            t.state = list(distributed.shard_seeds(tuple(t.state), self.devices))
+            t.t0 = now - (float(t.wall[-1]) if len(t.wall) else 0.0)
+        self.report("start")
+        for t in self.tracks:
+            if not t.unfinished:
+                self.finish(t)
+
+    def chunk(self, stop_after: int | None) -> int:
+        """Advance every unfinished part by one chunk, in one compiled call; its length."""
+        active = self.unfinished
+        n = min([self.execution.chunk] + [t.part.generations - t.done for t in active])
+        if stop_after is not None:
+            n = min(n, max(stop_after - min(t.done for t in active), 1))
+        idx = tuple(i for t in active for i in _indices(t))
+        t_start = time.perf_counter()
+        new, ms = self.group(idx).run_chunk(tuple(st for t in active for st in t.state), n)
+        ms = [distributed.gather(trainer_lib.metrics_to_numpy(x)) for x in ms]
+        t_end = time.perf_counter()
         k = 0
-        for t in fresh:
-            t.state, k = states[k : k + len(t.part.members)], k + len(t.part.members)
-    for t in tracks:
-        t.state = list(distributed.shard_seeds(tuple(t.state), devs))
-    algorithms = group(tuple(range(len(members)))).algorithms
-    total = sum(t.part.generations for t in tracks)
+        for t in active:
+            mine, k = slice(k, k + len(t.part.members)), k + len(t.part.members)
+            t.state = list(new[mine])
+            t.best = np.concatenate([t.best, np.stack([x["best"] for x in ms[mine]])], -1)
+            t.mean = np.concatenate([t.mean, np.stack([x["mean"] for x in ms[mine]])], -1)
+            t.wall = np.concatenate([t.wall, np.linspace(t_start, t_end, n + 1)[1:] - t.t0])
+            t.chunks += 1
+            _warn_dead(t, ms[mine], list(self.local), n, self.warned)
+        episodes = sum(self.algorithms[i].evaluations_per_step for i in idx)
+        steps = n * episodes * self.members[0].steps * len(self.seeds)
+        self.report("chunk", rate=steps / max(t_end - t_start, 1e-9))
+        self._active = active
+        return n
 
-    def report(kind: str, t: _Track | None = None, rate: float = 0.0) -> None:
-        if progress_fn is None or not distributed.is_main():
+    def after_chunk(self, n: int, stopping: bool) -> None:
+        """Checkpoint the parts that are due (or all, when stopping); finish the finished."""
+        for t in self._active:
+            if not t.unfinished or t.chunks % self.execution.checkpoint_every == 0 or stopping:
+                self.checkpoint(t)
+            if not t.unfinished:
+                self.finish(t)
+
+    def report(self, kind: str, t: _Track | None = None, rate: float = 0.0) -> None:
+        """Tell the progress callback (process 0 only)."""
+        if self.progress_fn is None or not distributed.is_main():
             return
         if t is None:  # every member's best of its last generation so far
-            done = sum(x.done for x in tracks)
+            done = sum(x.done for x in self.tracks)
             last = np.concatenate(
-                [
-                    x.best[:, :, -1:] if x.done else np.full((*x.best.shape[:2], 1), np.nan)
-                    for x in tracks
-                ]
-            )
-            progress_fn(Event(kind, done, total, members, seeds, last, last, np.zeros(1), rate))
-            return
-        g = t.done
-        steps = np.stack(
-            [env_steps(m, algorithms[t.first + j], g) for j, m in enumerate(t.part.members)]
-        )
-        progress_fn(
-            Event(kind, g, t.part.generations, t.part.members, seeds, t.best, t.mean, t.wall,
-                  rate, steps, t.index)
-        )  # fmt: skip
+                [x.best[:, :, -1:] if x.done else np.full((*x.best.shape[:2], 1), np.nan)
+                 for x in self.tracks]
+            )  # fmt: skip
+            event = Event(kind, done, self.total, self.members, self.seeds, last, last,
+                          np.zeros(1), rate)  # fmt: skip
+        else:
+            steps = np.stack([self.env_steps(t, j) for j in range(len(t.part.members))])
+            event = Event(kind, t.done, t.part.generations, t.part.members, self.seeds, t.best,
+                          t.mean, t.wall, rate, steps, t.index)  # fmt: skip
+        self.progress_fn(event)
 
-    def checkpoint(t: _Track) -> None:
-        fp = fingerprint_of(t.part.members, seeds)
-        meta = {"generation": int(t.done), "fingerprint": fp}
+    def env_steps(self, t: _Track, j: int) -> np.ndarray:
+        return env_steps(t.part.members[j], self.algorithms[t.first + j], t.done)
+
+    def checkpoint(self, t: _Track) -> None:
+        """Write the part's checkpoint (process 0), with its fingerprint and its meta."""
+        fp = fingerprint_of(t.part.members, self.seeds)
+        meta = {**t.part.meta, "generation": int(t.done), "fingerprint": fp}
         everything = distributed.gather(tuple(t.state))
         if distributed.is_main():
             hist = {"best": t.best, "mean": t.mean, "wall": t.wall}
             checkpoints.save(t.part.checkpoint_dir, everything, hist, meta)
         distributed.barrier(f"checkpoint-{t.index}-{t.done}")
-        report("checkpoint", t)
+        self.report("checkpoint", t)
 
-    results: list[list[RunResult] | None] = [None] * len(parts)
-
-    def finish(t: _Track) -> None:
-        best_params = distributed.gather(group(_indices(t)).best(tuple(t.state)))
-        out = []
-        for j, m in enumerate(t.part.members):
-            steps = env_steps(m, algorithms[t.first + j], t.done)
-            out.append(
-                RunResult(m, seeds, t.best[j], t.mean[j], t.wall, steps, best_params[j], t.state[j])
-            )  # noqa: E501
-        results[t.index] = out
-        report("finished", t)
-        if on_finished is not None and distributed.is_main():
-            on_finished(t.index, out)
-
-    report("start")
-    start = time.perf_counter()
-    for t in tracks:
-        t.t0 = start - (float(t.wall[-1]) if len(t.wall) else 0.0)
-        if not t.unfinished:
-            finish(t)
-    warned: set = set()
-    with interrupts.handled():
-        while any(t.unfinished for t in tracks):
-            active = [t for t in tracks if t.unfinished]
-            n = min([execution.chunk] + [t.part.generations - t.done for t in active])
-            if stop_after is not None:
-                n = min(n, max(stop_after - min(t.done for t in active), 1))
-            idx = tuple(i for t in active for i in _indices(t))
-            states = tuple(st for t in active for st in t.state)
-            t_start = time.perf_counter()
-            new, ms = group(idx).run_chunk(states, n)
-            ms = [distributed.gather(trainer_lib.metrics_to_numpy(x)) for x in ms]
-            t_end = time.perf_counter()
-            k = 0
-            for t in active:
-                mm = len(t.part.members)
-                t.state = list(new[k : k + mm])
-                t.best = np.concatenate([t.best, np.stack([x["best"] for x in ms[k : k + mm]])], -1)
-                t.mean = np.concatenate([t.mean, np.stack([x["mean"] for x in ms[k : k + mm]])], -1)
-                t.wall = np.concatenate([t.wall, np.linspace(t_start, t_end, n + 1)[1:] - t.t0])
-                t.chunks += 1
-                _warn_dead(t, ms[k : k + mm], list(local), n, warned)
-                k += mm
-            episodes = sum(algorithms[i].evaluations_per_step for i in idx)
-            rate = n * episodes * members[0].steps * s / max(t_end - t_start, 1e-9)
-            report("chunk", rate=rate)
-            stop = interrupts.requested() or (should_stop() if should_stop else None)
-            if stop_after is not None and any(
-                t.done >= stop_after and t.unfinished for t in active
-            ):
-                stop = stop or "stop_after"
-            for t in active:
-                if not t.unfinished or t.chunks % execution.checkpoint_every == 0 or stop:
-                    checkpoint(t)
-                if not t.unfinished:
-                    finish(t)
-            if stop and any(t.unfinished for t in tracks):
-                where = ", ".join(
-                    f"{t.done} of {t.part.generations}" for t in tracks if t.unfinished
-                )
-                raise Interrupted(
-                    f"interrupted at generation {where} ({_why(stop)}); checkpoint saved",
-                    stop if stop in interrupts.SIGNALS else None,
-                )
-    report("end")
-    return results
+    def finish(self, t: _Track) -> None:
+        """The part's results; tell ``on_finished``."""
+        best_params = distributed.gather(self.group(_indices(t)).best(tuple(t.state)))
+        out = [
+            RunResult(m, self.seeds, t.best[j], t.mean[j], t.wall, self.env_steps(t, j),
+                      best_params[j], t.state[j])
+            for j, m in enumerate(t.part.members)
+        ]  # fmt: skip
+        self.results[t.index] = out
+        self.report("finished", t)
+        if self.on_finished is not None and distributed.is_main():
+            self.on_finished(t.index, out)
 
 
 def _indices(t: _Track) -> tuple[int, ...]:

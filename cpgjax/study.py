@@ -205,8 +205,10 @@ def scale_name(study: str, seeds: int, generations, steps, seed: int) -> str:
     return study if not parts else f"{study}-{'-'.join(parts)}"
 
 
-def plan(study: Study, out: Path, backend: str, reason: str, *, seeds: int = SEEDS, seed: int = 0,
-         generations=None, steps=None, only=None, body=None, auto=True) -> list[Planned]:  # fmt: skip
+def plan(
+    study: Study, out: Path, backend: str, reason: str, *, seeds: int = SEEDS, seed: int = 0,
+    generations=None, steps=None, only=None, body=None, auto=True,
+) -> list[Planned]:  # fmt: skip
     """Every selected run of ``study`` with its folder and how far it is."""
     from cpgjax import config as config_lib
     from cpgjax import run as run_cli
@@ -308,7 +310,7 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
         ex = group[0].config.execution
         ex = dataclasses.replace(
             ex, **{k: v for k, v in (("chunk", chunk), ("checkpoint_every", checkpoint_every)) if v}
-        )  # noqa: E501
+        )
         for p in group:
             p.folder.mkdir(parents=True, exist_ok=True)
             if not (p.folder / "checkpoints").exists() and p.status == "new":
@@ -387,7 +389,7 @@ def _parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--checkpoint-every", type=int, default=None, help="chunks between checkpoints (default: 5)"
-    )  # noqa: E501
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -402,7 +404,7 @@ def _check(args) -> None:
         ("steps", config.MAX_STEPS),
         ("chunk", config.MAX_GENERATIONS),
         ("checkpoint_every", config.MAX_GENERATIONS),
-    ):  # noqa: E501
+    ):
         v = getattr(args, name)
         if v is not None:
             fields.check_range("--" + name.replace("_", "-"), v, low=1, high=high)

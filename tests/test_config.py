@@ -1,4 +1,4 @@
-"""One configuration tree: config.json, the fingerprint and the CLI come from it; old runs migrate."""
+"""One configuration tree: config.json, fingerprint and CLI come from it; old runs migrate."""
 
 import csv
 import json
@@ -47,11 +47,11 @@ def test_config_json_round_trip_and_fingerprint():
     fp = config.fingerprint(run_cfg)
     assert fp["format"] == config.FORMAT and len(fp["digest"]) == 64
     assert "generations" not in fp["members"][0]  # a run may be continued for longer
-    longer = config.RunConfig(
-        name="alternating", members=tuple(experiments.config("alternating", s, steps=50,
-                                          generations=900, backend="mujoco") for s in ("ea", "pibb")),
-        seed=3, seeds=4,
-    )  # fmt: skip
+    more = tuple(
+        experiments.config("alternating", s, steps=50, generations=900, backend="mujoco")
+        for s in ("ea", "pibb")
+    )
+    longer = config.RunConfig(name="alternating", members=more, seed=3, seeds=4)
     assert config.fingerprint(longer)["digest"] == fp["digest"]
     other = config.RunConfig(name="alternating", members=members, seed=3, seeds=5)
     assert config.difference(config.fingerprint(other), fp).startswith("seeds")
@@ -75,13 +75,13 @@ def test_config_json_round_trip_and_fingerprint():
                 ],
             },
             "protocol.noise='bogus' is unknown; allowed: signal, state",
-        ),  # noqa: E501
+        ),
         (lambda d: {**d, "members": [{**d["members"][0], "strategy": 5}]}, "strategy=5"),
         (lambda d: dict(d, colour="red"), "colour='red' is not a setting"),
         (
             lambda d: {**d, "members": [{**d["members"][0], "steps": 1e9}]},
             "steps=1000000000.0 is of the wrong type",
-        ),  # noqa: E501
+        ),
     ],
 )
 def test_a_bad_config_json_on_resume_is_one_line(tmp_path, capsys, change, words):

@@ -63,7 +63,7 @@ def test_a_study_stopped_by_its_budget_resumes_to_the_uninterrupted_numbers(tmp_
     for name in ("paper", "state_noise"):
         assert read(cut / root / name / "metrics.csv") == read(
             tmp_path / "whole" / root / name / "metrics.csv"
-        )  # noqa: E501
+        )
         summary = json.loads((cut / root / name / "summary.json").read_text())
         assert set(summary["algorithms"]) == {"ea", "pibb"} and "figure" not in summary
         assert not (cut / root / name / "reward_curve.png").exists()  # no images in results/
