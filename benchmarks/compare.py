@@ -24,13 +24,25 @@ import time
 
 import jax
 import physics_throughput as pt
-import psutil
 import reference_sequential
 import vector_env
 from generations_per_second import time_chunk
 
-from cpgjax import trainer
+from cpgjax import experiments, trainer
 from cpgjax.physics import mujoco_c
+
+
+def _rss_tree(pid: int) -> int:
+    """Resident bytes of a process and its children (Linux /proc; 0 where unreadable)."""
+    total = 0
+    try:
+        with open(f"/proc/{pid}/statm") as f:
+            total = int(f.read().split()[1]) * os.sysconf("SC_PAGE_SIZE")
+        with open(f"/proc/{pid}/task/{pid}/children") as f:
+            kids = [int(k) for k in f.read().split()]
+    except (OSError, ValueError):
+        return total
+    return total + sum(_rss_tree(k) for k in kids)
 
 
 class PeakRSS:
@@ -43,15 +55,8 @@ class PeakRSS:
         return self
 
     def _run(self):
-        me = psutil.Process()
         while not self._stop.is_set():
-            rss = me.memory_info().rss
-            for c in me.children(recursive=True):
-                try:
-                    rss += c.memory_info().rss
-                except psutil.Error:
-                    pass
-            self.peak = max(self.peak, rss)
+            self.peak = max(self.peak, _rss_tree(os.getpid()))
             time.sleep(0.02)
 
     def __exit__(self, *exc):
@@ -60,7 +65,7 @@ class PeakRSS:
 
 
 def cpgjax_row(backend: str, gens: int, steps: int) -> dict:
-    cfg = trainer.TrainConfig("alternating_noisy", "ea", steps=steps, backend=backend)
+    cfg = experiments.config("alternating_noisy", "ea", steps=steps, backend=backend)
     warm, dt = time_chunk(trainer.make_train(cfg), 1, gens)
     return {"gens_per_s": gens / dt, "steps_per_s": gens * 20 * steps / dt, "warmup": warm}
 

@@ -20,7 +20,7 @@ import jax
 import numpy as np
 import physics_throughput as pt
 
-from cpgjax import evaluate, trainer
+from cpgjax import evaluate, experiments, trainer
 from cpgjax import halfcheetah as hc
 from cpgjax.physics import mujoco_c
 
@@ -43,7 +43,7 @@ def time_chunk(tr, seeds: int, gens: int, repeats: int = 1) -> tuple[float, floa
     return first, (time.perf_counter() - t0) / repeats
 
 
-def raw_rate(config: trainer.TrainConfig, batch: int) -> float:
+def raw_rate(config, batch: int) -> float:
     """Env steps/s of the bare physics on a batch of the same size and kind of episode.
 
     The episodes are the trainer's own: random-init controllers under the experiment's
@@ -84,7 +84,7 @@ def main(argv=None) -> list[dict]:
     for backend in args.backends:
         for alg in args.algorithms:
             for seeds in args.seeds:
-                cfg = trainer.TrainConfig(args.experiment, alg, steps=args.steps, backend=backend)
+                cfg = experiments.config(args.experiment, alg, steps=args.steps, backend=backend)
                 tr = trainer.make_train(cfg)
                 first, t = time_chunk(tr, seeds, args.gens)
                 batch = tr.algorithm.evaluations_per_step * seeds

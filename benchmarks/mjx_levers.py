@@ -49,13 +49,14 @@ def check_inputs(policies: str | None, steps: int):
     import physics_throughput as pt
 
     from cpgjax import evaluate, experiments
+    from cpgjax.algorithms import registry
 
     if not policies:
         return pt.inputs(256, steps)
     eps = []
-    for alg in experiments.ALGORITHMS:
+    for alg in registry.PAPER:
         th = np.load(Path(policies) / f"best_params_{alg}.npz")["theta"]
-        ec = experiments.get("alternating_noisy").eval_config(alg, steps=steps)
+        ec = experiments.config("alternating_noisy", alg, steps=steps, backend="mjx").eval_config
         th = jnp.asarray(np.repeat(th, 12, axis=0))  # 12 episodes of each trained seed
         eps.append(evaluate.episodes(ec, th, jax.random.key(7)))
     return tuple(jnp.concatenate([e[i] for e in eps]) for i in range(3))

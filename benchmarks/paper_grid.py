@@ -19,6 +19,7 @@ import generations_per_second as gps
 import jax
 
 from cpgjax import experiments, physics, trainer
+from cpgjax.algorithms import registry
 
 
 def time_group(configs, seeds: int, gens: int, chunk: int) -> dict:
@@ -43,22 +44,22 @@ def main(argv=None) -> dict:
     ap.add_argument("--generations", type=int, default=20, help="timed generations (default 20)")
     ap.add_argument("--chunk", type=int, default=10)
     ap.add_argument("--steps", type=int, default=1000)
-    ap.add_argument("--backend", default="auto", choices=["auto", "mjx", "mujoco"])
+    ap.add_argument("--backend", default="auto", choices=list(physics.BACKENDS))
     ap.add_argument("--full", action="store_true", help="time all 500 generations")
     ap.add_argument("--iterations", type=int, default=None, help="MJX solver iterations")
     ap.add_argument("--ls-iterations", type=int, default=None, help="MJX line-search iterations")
     ap.add_argument("--separately", action="store_true", help="also time single runs")
     args = ap.parse_args(argv)
-    backend = physics.resolve_backend(args.backend)
+    backend = physics.resolve(args.backend)[0]
     mjx = physics.MJXOptions(iterations=args.iterations, ls_iterations=args.ls_iterations)
     total = experiments.get("nominal").generations
     gens = total - args.chunk if args.full else args.generations
     configs = [
-        trainer.TrainConfig(
+        experiments.config(
             e, a, steps=args.steps, backend=backend, engine=physics.EngineOptions(mjx=mjx)
         )
         for e in experiments.PAPER
-        for a in experiments.ALGORITHMS
+        for a in registry.PAPER
     ]
     print(
         f"# paper grid: {len(configs)} runs x {args.seeds} seeds, T={args.steps}, {backend} on "
@@ -80,8 +81,8 @@ def main(argv=None) -> dict:
     out = {"grid": r, "grid_wall": wall}
     if args.separately:
         alone = 0.0
-        for alg in experiments.ALGORITHMS:
-            c = trainer.TrainConfig("alternating_noisy", alg, steps=args.steps, backend=backend)
+        for alg in registry.PAPER:
+            c = experiments.config("alternating_noisy", alg, steps=args.steps, backend=backend)
             s = time_group([c], args.seeds, args.chunk, args.chunk)
             w = s["compile"] + total * s["per_gen"]
             alone += 4 * w

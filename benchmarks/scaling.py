@@ -21,17 +21,17 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 from generations_per_second import time_chunk  # noqa: E402
 
-from cpgjax import io, trainer  # noqa: E402
+from cpgjax import experiments, io, physics, trainer  # noqa: E402
 from cpgjax.algorithms import ea  # noqa: E402
 
 
 def measure(backend: str, pop: int, seeds: int, steps: int, gens: int) -> dict:
-    cfg = trainer.TrainConfig(
+    cfg = experiments.config(
         "alternating_noisy",
         "ea",
         steps=steps,
         backend=backend,
-        ea=ea.EAConfig(pop_size=pop, n_children=pop),
+        settings=ea.EAConfig(pop_size=pop, n_children=pop),
     )
     first, dt = time_chunk(trainer.make_train(cfg), seeds, gens)
     episodes = 2 * pop * seeds
@@ -65,7 +65,7 @@ def main(argv=None):
         print(rows[-1], flush=True)
 
     head = (
-        f"# scaling on {device} ({trainer.evaluate.physics.resolve_backend(args.backend)}), "
+        f"# scaling on {device} ({physics.resolve(args.backend)[0]}), "
         f"T={args.steps}, {time.strftime('%Y-%m-%d')}\n\n"
         "| population | seeds | episodes/gen | compile s | gen/s | env steps/s |\n"
         "|---|---|---|---|---|---|\n"

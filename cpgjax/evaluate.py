@@ -217,13 +217,6 @@ def rollout(
     return simulate(config, episodes(config, theta, key, set_index, fresh, history))
 
 
-def fitness(
-    config: EvalConfig, theta: jax.Array, key: jax.Array, set_index=None, fresh=None, history=None
-):
-    """Episode returns ``[N]`` of ``theta[N, D]`` (higher is better; see :func:`episodes`)."""
-    return rollout(config, theta, key, set_index, fresh, history).ret
-
-
 def assess(
     config: EvalConfig,
     thetas: jax.Array,

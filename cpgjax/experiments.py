@@ -30,11 +30,8 @@ import dataclasses
 
 from cpgjax import cpg, physics
 from cpgjax.algorithms import registry
-from cpgjax.config import PROTOCOLS, Protocol, TrainConfig
+from cpgjax.config import Protocol, TrainConfig
 from cpgjax.rbfn import Network
-
-ALGORITHMS = registry.PAPER  # what "both" trains
-__all__ = ["EXPERIMENTS", "PAPER", "PROTOCOLS", "Experiment", "Protocol", "get"]
 
 
 @dataclasses.dataclass(frozen=True)
