@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpgjax import cpg, experiments, physics, rbfn
+from cpgjax import cpg, experiments, physics, rbfn, trainer
 from cpgjax import halfcheetah as hc
 from cpgjax.config import Execution
 
@@ -80,6 +80,18 @@ def test_trainer_on_warp_resumes_exactly(resumes_exactly):
     assert np.all(np.isfinite(whole.best))
 
 
+def test_trainer_on_warp_groups_exactly():
+    # two members in one MuJoCo Warp batch compute what each computes alone (on a CPU)
+    members = [
+        experiments.config(e, "pibb", generations=2, steps=10, backend="warp")
+        for e in ("nominal", "alternating_noisy")
+    ]
+    _, together = trainer.make_group(members).train([0])
+    for m, t in zip(members, together, strict=True):
+        _, alone = trainer.make_train(m).train([0])
+        np.testing.assert_array_equal(np.asarray(t.best), np.asarray(alone.best))
+
+
 @pytest.mark.parametrize(
     "platform,importable,expected",
     [
@@ -96,10 +108,10 @@ def test_auto_picks_the_fastest_engine_measured(platform, importable, expected):
 
 
 def test_auto_on_this_host_and_warp_without_warp_lang(monkeypatch):
-    assert physics.resolve_backend("auto") == physics.choose_backend()[0]
+    assert physics.resolve("auto") == physics.choose_backend()
     monkeypatch.setattr(physics, "_warp_importable", lambda: False)
     with pytest.raises(ValueError, match="backend 'warp' needs the warp-lang package"):
-        physics.resolve_backend("warp")
+        physics.resolve("warp")
 
 
 def test_mjx_while_linesearch_is_bit_identical_to_mjx_own():

@@ -285,11 +285,6 @@ def resolve(backend: str) -> tuple[str, str]:
     return backend, "asked for"
 
 
-def resolve_backend(backend: str) -> str:
-    """The concrete backend of a backend name (see :func:`resolve`)."""
-    return resolve(backend)[0]
-
-
 def reset_state(key: jax.Array, morph: Morphology) -> tuple[jax.Array, jax.Array]:
     """Gymnasium's reset: ``qpos0 + U(-s, s)``, ``qvel0 + s N(0, 1)`` (or ``+ U(-s, s)``)."""
     m = morph.model()

@@ -1,0 +1,60 @@
+"""Progress callbacks: metrics.csv at every checkpoint, TensorBoard scalars, the console bar."""
+
+import struct
+
+import numpy as np
+
+from cpgjax import experiments, outputs, progress, runner
+from cpgjax.config import Execution
+
+
+def events(path):
+    """The scalar values of a TensorBoard event file, ``{tag: [(step, value)]}``."""
+    from tensorboardX.proto import event_pb2
+
+    data, out, i = path.read_bytes(), {}, 0
+    while i < len(data):  # records: length (8), its crc (4), the event, its crc (4)
+        (n,) = struct.unpack("<Q", data[i : i + 8])
+        e = event_pb2.Event.FromString(data[i + 12 : i + 12 + n])
+        for v in e.summary.value:
+            out.setdefault(v.tag, []).append((e.step, v.simple_value))
+        i += 16 + n
+    return out
+
+
+def test_tensorboard_and_csv_follow_the_training(tmp_path):
+    members = [
+        experiments.config("nominal", s, generations=3, steps=10, backend="mujoco")
+        for s in ("ea", "pibb")
+    ]
+    seen = []
+    fns = progress.combine(
+        seen.append,
+        progress.metrics_csv([{"nominal": tmp_path / "run"}]),
+        progress.tensorboard(tmp_path / "tb"),
+        progress.console(enabled=False),
+    )
+    ex = Execution(chunk=1, checkpoint_every=2)
+    results = runner.run_group(members, [4, 5], tmp_path / "ck", execution=ex, progress_fn=fns)
+    kinds = [e.kind for e in seen]
+    assert kinds[0] == "start" and kinds[-1] == "end" and kinds.count("chunk") == 3
+    assert kinds.count("checkpoint") == 2  # after chunk 2 and at the end
+    rows = (tmp_path / "run" / "metrics.csv").read_text().splitlines()
+    assert len(rows) == 1 + 2 * 2 * 3
+    (ea_file,) = (tmp_path / "tb" / "nominal-ea").iterdir()
+    scalars = events(ea_file)
+    best = scalars["best/seed_5"]
+    assert [s for s, _ in best] == [1, 2, 3]
+    np.testing.assert_allclose([v for _, v in best], results[0].best[1], rtol=1e-6)
+    assert set(scalars) == {"best/seed_4", "best/seed_5", "mean/seed_4", "mean/seed_5",
+                            "env_steps_per_second"}  # fmt: skip
+
+
+def test_metrics_written_during_training_are_the_finished_runs(tmp_path):
+    member = experiments.config("nominal", "pibb", generations=2, steps=10, backend="mujoco")
+    r = runner.run(member, [0], tmp_path / "ck")
+    outputs.write_metrics(tmp_path / "a", [r])
+    csv = progress.metrics_csv([{"nominal": tmp_path / "b"}])
+    runner.run(member, [0], tmp_path / "ck2", progress_fn=csv)
+    a, b = ((tmp_path / d / "metrics.csv").read_text().splitlines() for d in "ab")
+    assert [r.split(",")[:7] for r in a] == [r.split(",")[:7] for r in b]
