@@ -121,3 +121,20 @@ def test_one_rule_per_setting():
     e = fields.ConfigError("pop_size", 0, ">= 1")
     assert str(e.renamed("--ea-pop-size")) == "--ea-pop-size=0 is out of range; allowed: >= 1"
     assert config.Protocol(initial_clamp=False).describe() == "initial_clamp False"
+
+
+def test_authors_code_records_every_switch(tmp_path):
+    out = tmp_path / "run"
+    assert cli("alternating_noisy", "--protocol", "authors-code", "--selection", "shifted",
+               "--generations", 2, "--steps", 15, "--seeds", 1, "--eval-episodes", 1,
+               "--quiet", "--backend", "mujoco", "--out", out) == 0  # fmt: skip
+    want = dict(fields.to_dict(config.PROTOCOLS["authors-code"]), selection="shifted")
+    saved = json.loads((out / "config.json").read_text())
+    assert all(m["protocol"] == want for m in saved["members"])
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["protocol"] == want
+    assert "noise state" in summary["description"]
+    assert "selection proportional" not in summary["protocol_text"]
+    # the authors' EA re-evaluates its population each generation instead of once at the start
+    ea = [r for r in rows(out / "metrics.csv")[1:] if r[1] == "ea"]
+    assert [int(r[6]) for r in ea] == [20 * 15, 40 * 15]
