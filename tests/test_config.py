@@ -12,6 +12,7 @@ import pytest
 from cpgjax import config, experiments, fields, physics, run
 
 DATA = Path(__file__).parent / "data" / "v1"
+V2 = Path(__file__).parent / "data" / "v2"
 
 
 def cli(*args):
@@ -35,6 +36,17 @@ def test_a_first_format_run_resumes_to_its_own_numbers(tmp_path):
     assert saved["format"] == config.FORMAT and saved["legacy_fingerprint"]["members"]
     assert cli("alternating_noisy", "--resume", "--generations", 5, "--quiet", "--out", out) == 0
     assert len(rows(out / "metrics.csv")) == 1 + 2 * 2 * 5  # and resumes again in the new format
+
+
+def test_a_format_2_run_resumes_to_its_own_numbers(tmp_path):
+    # tests/data/v2: a format-2 run (the authors'-code protocol, every switch on) of 2
+    # generations, and the same run carried to 4.  If this fails after a change to the
+    # tree, the change altered what a saved run means: bump config.FORMAT and migrate, so
+    # that the runs in results/ still resume.
+    out = tmp_path / "run"
+    shutil.copytree(V2 / "run_g2", out)
+    assert cli("alternating_noisy", "--resume", "--generations", 4, "--quiet", "--out", out) == 0
+    assert rows(out / "metrics.csv") == rows(V2 / "metrics_g4.csv")
 
 
 def test_config_json_round_trip_and_fingerprint():
