@@ -1,13 +1,17 @@
-"""kill -9 at random moments, then ``--resume``: every run must end with the uninterrupted numbers.
+"""Kill -9, SIGTERM and Ctrl-C at random moments, then ``--resume``: every run must end with
+the uninterrupted numbers.
 
 A tiny run with a checkpoint after every generation (so that many kills land inside a
 checkpoint write) is first run uninterrupted.  Each trial starts the same run in a fresh
-folder and kills it with SIGKILL after a random delay: every other trial anywhere from
-start-up to the end, the others during training (a random moment within 3 s of the first
-checkpoint), where most of the time goes into checkpoint writes.  Then it
-resumes it (``--resume``; the plain command again when the kill came before the run had
-written anything) until it finishes, and compares its metrics and best parameters
-with the uninterrupted run's, bit for bit.  It prints one line per trial and the tally.
+folder and sends it one signal, picked at random: SIGKILL, SIGTERM or SIGINT, after a
+random delay: every other trial anywhere from start-up to the end, the others during
+training (a random moment within 3 s of the first checkpoint), where most of the time goes
+into checkpoint writes.  A SIGTERM or SIGINT must be honoured: exit code 143 or 130 (0 if
+the run had finished), no traceback, no unfinished checkpoint write left, and the folder
+resumes at the first try.  Then it resumes it (``--resume``; the plain command again when
+the signal came before the run had written anything) until it finishes, and compares its
+metrics and best parameters with the uninterrupted run's, bit for bit.  It prints one
+line per trial and the tally.
 
     python benchmarks/kill_trials.py --trials 10
 """
@@ -29,6 +33,10 @@ import numpy as np
 ARGS = ["nominal", "--algorithm", "both", "--generations", "40", "--steps", "20", "--seeds", "2",
         "--chunk", "1", "--checkpoint-every", "1", "--eval-episodes", "1", "--quiet",
         "--backend", "mujoco"]  # fmt: skip
+
+
+SIGNALS = ("SIGKILL", "SIGTERM", "SIGINT")
+EXIT_CODES = {"SIGTERM": 143, "SIGINT": 130}
 
 
 def cli(*args) -> subprocess.Popen:
@@ -69,6 +77,7 @@ def main(argv=None) -> int:
     exact = 0
     for i in range(args.trials):
         out = root / f"trial{i}"
+        name = rng.choice(SIGNALS)
         p = cli(*ARGS, "--out", out)
         t_start = time.perf_counter()
         if i % 2:  # during training: soon after the first checkpoint
@@ -79,18 +88,31 @@ def main(argv=None) -> int:
             time.sleep(rng.uniform(0.5, duration))
         delay = time.perf_counter() - t_start
         finished = p.poll() is not None
-        p.send_signal(signal.SIGKILL)
-        p.wait()
+        p.send_signal(getattr(signal, name))
+        try:
+            _, err = p.communicate(timeout=300)
+        except subprocess.TimeoutExpired:  # a signal not honoured: end it
+            p.kill()
+            _, err = p.communicate()
         leftover = list((out / "checkpoints").glob("*.orbax-checkpoint-tmp*"))
         steps = sorted(
             int(s.name) for s in (out / "checkpoints").glob("[0-9]*") if s.name.isdigit()
         )
         where = (
-            "finished before the kill" if finished
+            "finished before the signal" if finished
             else "in a checkpoint write" if leftover
             else f"after checkpoint {steps[-1]}" if steps
             else "before the first checkpoint"
         )  # fmt: skip
+        problems = []
+        if name != "SIGKILL":  # honoured: its exit code, no traceback, a clean folder
+            want = 0 if finished else EXIT_CODES[name]
+            if p.returncode != want:
+                problems.append(f"exit {p.returncode}, not {want}")
+            if "Traceback" in err:
+                problems.append("a traceback")
+            if leftover:
+                problems.append("an unfinished checkpoint write")
         resumes = 0
         while True:
             again = [*ARGS, "--resume"] if (out / "config.json").exists() else ARGS
@@ -98,14 +120,17 @@ def main(argv=None) -> int:
             if q.wait() == 0:
                 break
             resumes += 1
-            if resumes > 2:
-                print(f"trial {i}: resume failed: {q.stderr.read().strip()[-300:]}")
+            if resumes > 2 or name != "SIGKILL":
+                problems.append(f"resume failed: {q.stderr.read().strip()[-300:]}")
                 break
-        ok = (out / "metrics.csv").exists() and same(numbers(out), expected)
+        ok = not problems and (out / "metrics.csv").exists() and same(numbers(out), expected)
         exact += ok
-        print(f"trial {i}: killed at {delay:5.1f} s ({where}); resumed: "
-              f"{'identical' if ok else 'DIFFERENT'}", flush=True)  # fmt: skip
-    print(f"{exact} of {args.trials} killed runs resumed to the uninterrupted run's exact numbers")
+        code = f"exit {p.returncode}" if name != "SIGKILL" else "killed"
+        verdict = "identical" if ok else "DIFFERENT" if not problems else "; ".join(problems)
+        print(f"trial {i}: {name:7} at {delay:5.1f} s ({where}; {code}); resumed: {verdict}",
+              flush=True)  # fmt: skip
+    print(f"{exact} of {args.trials} interrupted runs resumed to the uninterrupted run's exact "
+          "numbers")  # fmt: skip
     return 0 if exact == args.trials else 1
 
 
