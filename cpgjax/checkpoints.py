@@ -74,33 +74,98 @@ def steps(directory: Path) -> list[int]:
 
 
 def save(directory: Path, state, history: dict, meta: dict) -> None:
-    """Write one checkpoint with the digest of its arrays (see the module docstring)."""
+    """Write one checkpoint with the digest of its arrays (see the module docstring).
+
+    A write that fails on the file system (a full disk, a lost folder) raises one OSError
+    naming the checkpoint; orbax's and tensorstore's own reports of it are silenced.
+    """
     import orbax.checkpoint as ocp
 
     step = int(meta["generation"])
     mngr = _manager(directory)
     if step in mngr.all_steps():
+        mngr.close()
         return
     meta = dict(meta, digest=digest(state, history))
-    try:
-        mngr.save(
-            step,
-            args=ocp.args.Composite(
-                state=ocp.args.StandardSave(state),
-                history=ocp.args.StandardSave(history),
-                meta=ocp.args.JsonSave(meta),
-            ),
-        )
-        mngr.wait_until_finished()
-    except OSError:
-        raise
-    except Exception as e:  # orbax wraps a full disk or a lost folder in its own errors
-        cause = _os_cause(e)
-        if cause is not None:
-            raise cause from None
-        raise
-    finally:
-        mngr.close()
+    quiet = _Quiet()
+    with quiet:
+        try:
+            mngr.save(
+                step,
+                args=ocp.args.Composite(
+                    state=ocp.args.StandardSave(state),
+                    history=ocp.args.StandardSave(history),
+                    meta=ocp.args.JsonSave(meta),
+                ),
+            )
+            mngr.wait_until_finished()
+        except Exception as e:  # orbax wraps a full disk or a lost folder in its own errors
+            cause = _os_cause(e)
+            if cause is None:
+                raise
+            quiet.keep()  # its worker threads go on reporting the failure after this
+            what = cause.strerror or _first_line(cause)
+            raise OSError(
+                cause.errno, f"{what} while writing checkpoint {step} in {directory}"
+            ) from None
+        finally:
+            try:
+                mngr.close()
+            except Exception:  # closing after a failed write fails the same way
+                if not quiet.kept:
+                    raise
+
+
+class _Quiet:
+    """Silence orbax's, absl's, asyncio's and tensorstore's reports of a failing checkpoint
+    write (their loggers, and tracebacks printed by their worker threads) for the duration;
+    after :meth:`keep`, for the rest of the process: the failure is raised as one OSError,
+    and their threads go on reporting it after that (the program is about to stop)."""
+
+    LOGGERS = ("absl", "orbax", "asyncio", "tensorstore", "etils")
+
+    def __init__(self):
+        self.kept = False
+
+    def keep(self) -> None:
+        self.kept = True
+
+    def __enter__(self):
+        import sys
+        import threading
+
+        self.levels = {n: logging.getLogger(n).level for n in self.LOGGERS}
+        for n in self.LOGGERS:
+            logging.getLogger(n).setLevel(logging.CRITICAL + 1)
+        self.hooks = threading.excepthook, sys.excepthook, sys.unraisablehook
+        main = threading.main_thread()
+
+        def thread_hook(args, previous=self.hooks[0]):  # an orbax worker thread's error
+            if args.thread is main:
+                previous(args)
+
+        def print_hook(*exc, previous=self.hooks[1]):
+            if threading.current_thread() is main:
+                previous(*exc)
+
+        def unraisable_hook(u, previous=self.hooks[2]):  # tensorstore's callbacks, which call
+            if threading.current_thread() is main:  # a closed event loop after the failure
+                previous(u)
+
+        threading.excepthook, sys.excepthook, sys.unraisablehook = (
+            thread_hook, print_hook, unraisable_hook
+        )  # fmt: skip
+        return self
+
+    def __exit__(self, *exc):
+        import sys
+        import threading
+
+        if not self.kept:
+            for n, level in self.levels.items():
+                logging.getLogger(n).setLevel(level)
+            threading.excepthook, sys.excepthook, sys.unraisablehook = self.hooks
+        return False
 
 
 def _os_cause(e: BaseException) -> OSError | None:
@@ -111,11 +176,18 @@ def _os_cause(e: BaseException) -> OSError | None:
         if isinstance(e, OSError):
             return e
         text = str(e)
-        for marker, errno_name in (("No space left", "ENOSPC"), ("Permission denied", "EACCES")):
+        for marker, errno_name in (
+            ("No space left", "ENOSPC"),
+            ("Permission denied", "EACCES"),
+            ("Disk quota exceeded", "EDQUOT"),
+            ("Read-only file system", "EROFS"),
+        ):
             if marker in text:
                 import errno
+                import os
 
-                return OSError(getattr(errno, errno_name), marker + " (writing a checkpoint)")
+                code = getattr(errno, errno_name)
+                return OSError(code, os.strerror(code))
         e = e.__cause__ or e.__context__
     return None
 

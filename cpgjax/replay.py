@@ -114,10 +114,13 @@ def replay(
     ep = evaluate.episodes(
         ec, theta, jax.random.key(key), jnp.array([cpg.SET_NAMES.index(cpg_set)])
     )
+    jax.block_until_ready(ep.actions)
+    interrupts.check()  # a long episode: each phase takes a while
     morph = ec.morph
     ours = float(
         physics.episode_return(ep.actions, ep.qpos0, ep.qvel0, morph=morph, backend="mujoco")[0]
     )
+    interrupts.check()
     with physics.captured_warnings():  # gymnasium compiles the same XML: same deprecation note
         env = gym.make(morph.gym_id)
     env.reset(seed=key)

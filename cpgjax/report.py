@@ -117,9 +117,11 @@ def discover(paths: list[Path]) -> list[Record]:
     from cpgjax import io
     from cpgjax import run as run_cli
 
-    found = sorted({p.parent for path in paths for p in Path(path).rglob("metrics.csv")})
+    found = sorted(
+        {(p.parent, Path(path)) for path in paths for p in Path(path).rglob("metrics.csv")}
+    )
     records = []
-    for folder in found:
+    for folder, root in found:
         if not (folder / "config.json").exists() or "checkpoints" in folder.parts:
             continue
         run = run_cli.load_saved(folder)
@@ -131,8 +133,9 @@ def discover(paths: list[Path]) -> list[Record]:
         summary = (
             io.read_json(folder / "summary.json") if (folder / "summary.json").exists() else None
         )
-        rel = os.path.relpath(folder.resolve())
-        label = str(folder.resolve()) if rel.startswith("..") else rel
+        # named from the path it was found under (with that path's name when several)
+        rel = os.path.relpath(folder, root.parent if len(paths) > 1 else root)
+        label = folder.name if rel == "." else rel
         records.append(Record(folder, label, run, experiment, members, best, steps, wall, summary))
     return records
 

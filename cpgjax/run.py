@@ -12,26 +12,37 @@ the report (:mod:`cpgjax.report`).
 The flags are generated from the configuration tree (:mod:`cpgjax.cli`).  Bad input
 prints one line and exits with code 2, before anything is written; Ctrl-C (exit 130) and
 SIGTERM (exit 143) write a checkpoint first; ``--budget-minutes`` stops the same way
-(exit 3) when the time is up.
+(exit 3) when the time is up.  Every checkpoint also records the run's configuration, so
+a folder that lost its config.json still resumes; ``--force`` deletes a run folder's
+contents, or what an interrupted ``--force`` left of them, and says what it deletes.
 """
 
 from __future__ import annotations
 
-import argparse
-import logging
-import os
-import shutil
-import sys
-import time
-from pathlib import Path
-
 from cpgjax import interrupts
+
+if __name__ == "__main__":  # honoured from here on, during the imports that follow too
+    interrupts.install()
+
+import argparse  # noqa: E402
+import fnmatch  # noqa: E402
+import logging  # noqa: E402
+import os  # noqa: E402
+import shutil  # noqa: E402
+import sys  # noqa: E402
+import time  # noqa: E402
+from pathlib import Path  # noqa: E402
 
 CONFIG_FILE = "config.json"
 BYTES_PER_EPISODE_STEP = 1024
 """A generous bound on the memory one episode-step of a batch costs (signal, kernels, actions)."""
 BUDGET_EXIT = 3
 """Exit code of a run stopped by ``--budget-minutes`` (resumable)."""
+RUN_FILES = ("config.json", "metrics.csv", "summary.json", "reward_curve.png")
+RUN_PATTERNS = ("best_params_*.npz", "gait_*.gif", "gait_*.mp4", "strip_*.png")
+RUN_FOLDERS = ("checkpoints", "tensorboard", "report")
+"""What cpgjax writes into a run folder (``all``: also an experiment's subfolder of these;
+the gait files are :mod:`cpgjax.replay`'s defaults): what ``--force`` may delete."""
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -81,12 +92,31 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def load_saved(out: Path):
-    """The run saved in ``out`` (its config.json, migrated from the first format if need be)."""
-    from cpgjax import checkpoints, cli, io, migrate
+    """The run saved in ``out``: its config.json (migrated from the first format if need be),
+    else the configuration its newest checkpoint records."""
+    from cpgjax import checkpoints, cli, distributed, io, migrate
     from cpgjax import config as config_lib
 
     if not (out / CONFIG_FILE).exists():
-        raise cli.UsageError(f"nothing to resume in {out}: no {CONFIG_FILE} there")
+        found = checkpoints.steps(out / "checkpoints")
+        recorded = recorded_config(out / "checkpoints")
+        if recorded is None:
+            why = (
+                f"no {CONFIG_FILE} there, and its checkpoints do not record their configuration"
+                if found
+                else f"no {CONFIG_FILE} and no checkpoint there"
+            )
+            if out.is_dir() and any(out.iterdir()):
+                why += "; --force deletes what is there and starts over"
+            raise cli.UsageError(f"nothing to resume in {out}: {why}")
+        step, data = recorded
+        if distributed.is_main():
+            print(
+                f"cpgjax: {out} has no {CONFIG_FILE}; resuming with the configuration recorded "
+                f"in its checkpoint of generation {step}",
+                flush=True,
+            )
+        return config_lib.from_json(data, str(out / "checkpoints" / str(step) / "meta"))
     data = io.read_json(out / CONFIG_FILE)
     if migrate.is_v1(data):
         found = checkpoints.steps(out / "checkpoints")
@@ -101,6 +131,21 @@ def load_saved(out: Path):
         backend = backend or physics.resolve(data.get("backend") or "auto")[0]
         return migrate.migrate_v1(data, backend, "migrated from the first format")
     return config_lib.from_json(data, str(out / CONFIG_FILE))
+
+
+def recorded_config(directory: Path) -> tuple[int, dict] | None:
+    """``(generation, config)`` of the newest checkpoint in ``directory`` that records the run's
+    configuration (``meta["config"]``); None where none does."""
+    from cpgjax import checkpoints
+
+    for step in checkpoints.steps(directory):
+        try:
+            config = checkpoints.read_meta(directory, step).get("config")
+        except Exception:  # a damaged step (orbax raises many types): the next older one
+            continue
+        if isinstance(config, dict):
+            return step, config
+    return None
 
 
 def _config(args: argparse.Namespace):
@@ -145,17 +190,46 @@ def _check_memory(run) -> None:
         ("--eval-episodes", run.execution.eval_episodes, per_eval, "evaluation episodes"),
     ):
         need = value * per_unit * steps * BYTES_PER_EPISODE_STEP
-        if need > 0.8 * limit:
-            most = max(int(0.8 * limit // (per_unit * steps * BYTES_PER_EPISODE_STEP)), 0)
-            raise cli.UsageError(
-                f"{flag}={value} asks for {value * per_unit:,} {what} of {steps} steps, about "
-                f"{need / 1e9:,.0f} GB, more than this machine's {limit / 1e9:,.0f} GB; allowed: "
-                f"{flag} <= {most:,} at --steps {steps}"
-            )
+        if need <= 0.8 * limit:
+            continue
+        most = max(int(0.8 * limit // (per_unit * steps * BYTES_PER_EPISODE_STEP)), 0)
+        text = (
+            f"{flag}={value} asks for {value * per_unit:,} {what} of {steps} steps, about "
+            f"{need / 1e9:,.0f} GB, more than this machine's {limit / 1e9:,.0f} GB"
+        )
+        if most >= 1:
+            raise cli.UsageError(f"{text}; allowed: {flag} <= {most:,} at --steps {steps}")
+        one = per_unit * steps * BYTES_PER_EPISODE_STEP  # even one seed (or episode) is too much
+        shorter = int(0.8 * limit // (value * per_unit * BYTES_PER_EPISODE_STEP))
+        if flag == "--seeds":
+            flags = _population_flags(run)
+            lower = f"a smaller population ({', '.join(flags)})" if flags else "fewer members"
+        else:
+            lower = f"fewer --seeds (now {run.seeds})"
+        allowed = f"--steps <= {shorter:,} at {flag} {value}, or {lower}" if shorter else lower
+        raise cli.UsageError(
+            f"{text}; even {flag} 1 needs about {one / 1e9:,.0f} GB ({per_unit:,} {what} of "
+            f"{steps} steps); allowed: {allowed}"
+        )
+
+
+def _population_flags(run) -> list[str]:
+    """``--flag=value`` of the run's strategies' largest integer settings (population sizes)."""
+    from cpgjax import cli
+
+    strategies = {m.strategy: m.settings for m in run.members}
+    found = sorted(
+        ((getattr(strategies[o.node], o.field.name), o.flag) for o in cli.options()
+         if o.node in strategies and o.field.type in (int, "int")),
+        reverse=True,
+    )  # fmt: skip
+    top = found[0][0] if found else 0
+    return [f"{flag}={value}" for value, flag in found if value > 1 and 10 * value >= top]
 
 
 def prepare_out(out: Path, resume: bool, force: bool) -> None:
-    """Check and create the output folder (UsageError when it may not be used)."""
+    """Check and create the output folder (UsageError when it may not be used); ``force``
+    deletes the run in it, saying what it deletes."""
     from cpgjax import cli
 
     if resume and force:
@@ -169,24 +243,84 @@ def prepare_out(out: Path, resume: bool, force: bool) -> None:
         raise cli.UsageError(f"--out {out} cannot be made: {probe} is a file")
     if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
         raise cli.UsageError(f"--out {out} is not writable (no write permission on {probe})")
-    if out.exists() and any(out.iterdir()) and not resume:
-        is_run = (out / CONFIG_FILE).exists() or (out / "checkpoints").exists()
-        if not force:
+    entries = sorted(out.iterdir()) if out.exists() else []
+    if not entries or resume:
+        return
+    holds_run = (out / CONFIG_FILE).is_file() or (out / "checkpoints").is_dir()
+    foreign = [p for p in entries if not _written_by_cpgjax(p)]
+    if not force:
+        if holds_run:
             raise cli.UsageError(
                 f"{out} already holds a run; pass --resume to continue it or --force to start over"
             )
-        if not is_run:
-            raise cli.UsageError(f"--force refused: {out} is not a cpgjax run folder")
-        shutil.rmtree(out)
+        if not foreign:  # e.g. what an interrupted --force left
+            raise cli.UsageError(
+                f"{out} holds what is left of a cpgjax run ({_listing(entries)}), with nothing "
+                f"to resume (no {CONFIG_FILE}, no checkpoints/); pass --force to delete it and "
+                "start over"
+            )
+        raise cli.UsageError(
+            f"--out {out} is not empty and not a cpgjax run folder (it holds "
+            f"{_listing(foreign, 5)}); allowed: a new or empty folder, or a run folder"
+        )
+    if foreign and not holds_run:
+        raise cli.UsageError(
+            f"--force refused: {out} is not a cpgjax run folder (it holds "
+            f"{_listing(foreign, 5)}, which cpgjax does not write)"
+        )
+    print(f"cpgjax: --force deletes {out}: {_listing(entries)}", flush=True)
+    last = {"checkpoints": 1, CONFIG_FILE: 2}  # what makes it a run folder goes last
+    for p in sorted(entries, key=lambda p: last.get(p.name, 0)):
+        if p.is_dir() and not p.is_symlink():
+            shutil.rmtree(p)
+        else:
+            p.unlink()
+
+
+def _written_by_cpgjax(p: Path, top: bool = True) -> bool:
+    """Whether ``p``, an entry of a run folder, has a name cpgjax writes there (see
+    :data:`RUN_FILES`; ``top``: also ``all``'s experiment subfolders)."""
+    from cpgjax import experiments
+
+    name = p.name
+    if p.is_dir() and not p.is_symlink():
+        if name in RUN_FOLDERS:
+            return True
+        return (
+            top
+            and name in experiments.PAPER
+            and all(_written_by_cpgjax(q, top=False) for q in p.iterdir())
+        )
+    if name.startswith(".") and name.endswith(".tmp"):  # an atomic write cut short (cpgjax.io)
+        name = name[1:-4].rsplit(".", 1)[0]
+    return name in RUN_FILES or any(fnmatch.fnmatchcase(name, g) for g in RUN_PATTERNS)
+
+
+def _listing(entries, most: int | None = None) -> str:
+    """``checkpoints/ (generation 3), metrics.csv``: folders with a slash, checkpoints with
+    their newest generation; ``most``: at most that many, then how many more."""
+    from cpgjax import checkpoints
+
+    names = []
+    for p in entries:
+        if p.is_dir() and not p.is_symlink():
+            found = checkpoints.steps(p) if p.name == "checkpoints" else []
+            names.append(f"{p.name}/" + (f" (generation {found[0]})" if found else ""))
+        else:
+            names.append(p.name)
+    if most is not None and len(names) > most:
+        names = names[:most] + [f"{len(names) - most} more"]
+    return ", ".join(names)
 
 
 def _main(argv) -> int:
     args = build_parser().parse_args(argv)
+    interrupts.check()  # a signal during the imports: stop before any work
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
+    from cpgjax import checkpoints, distributed, io, outputs, progress, report, runner
     from cpgjax import config as config_lib
-    from cpgjax import distributed, io, outputs, progress, report, runner
 
-    distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    distributed.initialize(args.coordinator, args.num_processes, args.process_id, "cpgjax.run")
     run, out = _config(args)
     _check_memory(run)
     block = distributed.local_block(run.seeds)
@@ -209,19 +343,32 @@ def _main(argv) -> int:
     fns = [progress.console(enabled=not args.quiet), progress.metrics_csv([folders])]
     if run.execution.tensorboard:
         fns.append(progress.tensorboard(out / "tensorboard"))
+    resume = args.resume
+    if resume and not checkpoints.steps(out / "checkpoints"):
+        done = _finished(run, out)
+        if done is not None:  # say why it trains again, not only that there is no checkpoint
+            resume = False
+            if main:
+                print(
+                    f"cpgjax: {out} holds a finished run ({done} generations, says its "
+                    "summary.json) but no checkpoint (checkpoints/ was deleted); training it "
+                    "again: starting from generation 0",
+                    flush=True,
+                )
     t0 = time.perf_counter()
     results = runner.run_group(
         run.members,
         run.seed_list,
         out / "checkpoints",
         execution=run.execution,
-        resume=args.resume,
+        resume=resume,
         progress_fn=progress.combine(*fns),
         should_stop=(lambda: "budget" if time.monotonic() > deadline else None)
         if deadline
         else None,
         on_ready=write_config,
         legacy_fingerprint=run.legacy_fingerprint,
+        meta={"config": config_lib.to_json(run)},  # a folder that loses config.json resumes
     )
     seconds = time.perf_counter() - t0
     interrupts.check()  # a signal during the last chunk: stop before the evaluation
@@ -229,9 +376,35 @@ def _main(argv) -> int:
         return 0
     print(f"trained in {seconds:.1f} s", flush=True)
     outputs.write_run(run, out, results, seconds)
-    if args.experiment == "all":
+    if args.experiment == "all" and not interrupts.requested():
         print(f"report:  {report.write(out, out / 'report')}")
-    return 0
+    return _signal_after_training(out if args.experiment == "all" else None)
+
+
+def _finished(run, out: Path) -> int | None:
+    """The generations of the finished run in ``out`` (every experiment's summary.json says
+    so), or None."""
+    from cpgjax import io, outputs
+
+    done = []
+    for folder in outputs.folders(run, out).values():
+        try:
+            done.append(int(io.read_json(folder / "summary.json")["generations"]))
+        except (io.BadFile, KeyError, TypeError, ValueError):
+            return None
+    return min(done) if done else None
+
+
+def _signal_after_training(report_of: Path | None) -> int:
+    """0, or the exit code of a signal received after training (the outputs are complete)."""
+    name = interrupts.requested()
+    if not name:
+        return 0
+    what = "Ctrl-C" if name == "SIGINT" else name
+    rest = f"; python -m cpgjax.report {report_of} writes the report" if report_of else ""
+    print(f"\ncpgjax.run: {what} after training: the run's outputs are complete{rest}",
+          file=sys.stderr, flush=True)  # fmt: skip
+    return interrupts.EXIT_CODES[name]
 
 
 def _print_header(run) -> None:
@@ -264,7 +437,11 @@ def main(argv=None) -> int:
         print(f"cpgjax.run: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:  # a folder or file the run cannot write (disk full, permissions)
-        print(f"cpgjax.run: error: {io.os_error_text(e)}", file=sys.stderr)
+        import errno
+
+        full = e.errno in (errno.ENOSPC, errno.EDQUOT)
+        hint = "; free some space, then continue with --resume" if full else ""
+        print(f"cpgjax.run: error: {io.os_error_text(e)}{hint}", file=sys.stderr)
         return 2
     except Interrupted as e:
         print(f"\ncpgjax.run: {e}; continue with --resume", file=sys.stderr)

@@ -168,7 +168,9 @@ def test_non_finite_actions_and_unknown_backend():
         ValueError, match=r"actions has a non-finite entry nan at index \(0, 2, 1\)"
     ):
         hc.episode_return(a, jnp.zeros((1, 9)), jnp.zeros((1, 9)))
-    with pytest.raises(ValueError, match="unknown backend .gpu.; allowed: auto, mujoco, warp, mjx"):
+    with pytest.raises(
+        ValueError, match="backend 'gpu' is not a concrete backend; allowed: mujoco"
+    ):
         hc.episode_return(jnp.zeros((1, 5, 6)), jnp.zeros((1, 9)), jnp.zeros((1, 9)), backend="gpu")
 
 

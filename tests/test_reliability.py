@@ -317,3 +317,293 @@ def test_bad_strategy_setting_names_its_flag(tmp_path, capsys):
         "nominal", *TINY, "--algorithm", "ea", "--ea-mutation-fraction", 0, "--out", tmp_path / "r"
     )
     one_line_error(capsys, code, "--ea-mutation-fraction=0.0 is out of range; allowed: (0, 1]")
+
+
+# -- issue 23: seeds near the top ------------------------------------------------------------
+
+
+def test_the_largest_seed_trains_and_writes_its_outputs(tmp_path):
+    out = tmp_path / "run"
+    assert cli("nominal", *TINY, "--seed", 2**64 - 1, "--out", out) == 0
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["seeds"] == [2**64 - 1]
+    assert np.isfinite(summary["algorithms"]["pibb"]["evaluation"][0]["mean_return"])
+    assert np.load(out / "best_params_pibb.npz")["seeds"].tolist() == [2**64 - 1]
+
+
+def test_final_evaluation_keys_differ_for_every_seed():
+    import jax
+
+    from cpgjax import outputs
+
+    seeds = [0, 1, 2**32, 2**32 + 1, 2**64 - 1]
+    keys = {s: tuple(jax.random.key_data(outputs.evaluation_key(s)).tolist()) for s in seeds}
+    assert keys[0] != keys[2**32]  # folded, not offset: no wrap-around at 2**32
+    assert len(set(keys.values())) == len(seeds)
+    training = {tuple(k) for k in trainer.seed_keys(seeds).tolist()}
+    assert not training & set(keys.values())  # never a training key
+
+
+# -- issue 23: every signal honoured, from the first instruction -----------------------------
+
+SIGNALLED = ["nominal", "--algorithm", "pibb", "--generations", "6", "--steps", "15", "--seeds",
+             "1", "--eval-episodes", "1", "--quiet", "--backend", "mujoco", "--chunk", "1",
+             "--checkpoint-every", "1"]  # fmt: skip
+
+
+def start(module, *args):
+    import os
+    import subprocess
+    import sys
+
+    return subprocess.Popen(
+        [sys.executable, "-m", module, *map(str, args)],
+        env=dict(os.environ, PYTHONUNBUFFERED="1"),
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
+
+
+def stopped(proc, code):
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == code, err[-2000:]
+    assert "Traceback" not in err, err[-2000:]
+    return err
+
+
+def metrics_and_params(out):
+    import csv
+
+    with open(out / "metrics.csv") as f:
+        rows = [(r["seed"], r["generation"], r["best"], r["mean"]) for r in csv.DictReader(f)]
+    return rows, np.load(out / "best_params_pibb.npz")["theta"]
+
+
+def test_signals_are_honoured_at_every_phase(tmp_path):
+    import signal
+    import time
+
+    # during the imports: Ctrl-C before the handler's module is even loaded in full
+    p = start("cpgjax.run", *SIGNALLED, "--out", tmp_path / "imports")
+    time.sleep(0.2)
+    p.send_signal(signal.SIGINT)
+    assert "interrupted" in stopped(p, 130)
+    # compiling and initialising: SIGTERM, what a scheduler sends
+    p = start("cpgjax.run", *SIGNALLED, "--out", tmp_path / "compiling")
+    for line in p.stdout:
+        if line.startswith("backend:"):
+            break
+    p.send_signal(signal.SIGTERM)
+    assert "interrupted" in stopped(p, 143)
+    # training: Ctrl-C and SIGTERM soon after the first checkpoint; each stops with a
+    # checkpoint, and the folder resumes to the uninterrupted run's numbers
+    procs = {}
+    for name, sig in (("SIGINT", signal.SIGINT), ("SIGTERM", signal.SIGTERM)):
+        procs[name] = start("cpgjax.run", *SIGNALLED, "--out", tmp_path / name), sig
+    waiting = dict(procs)
+    while waiting:
+        for name, (p, sig) in list(waiting.items()):
+            if (tmp_path / name / "checkpoints").exists() or p.poll() is not None:
+                p.send_signal(sig)
+                del waiting[name]
+        time.sleep(0.01)
+    assert cli(*SIGNALLED, "--out", tmp_path / "whole") == 0
+    want = metrics_and_params(tmp_path / "whole")
+    for name, (p, sig) in procs.items():
+        out = tmp_path / name
+        err = stopped(p, 130 if sig == signal.SIGINT else 143)
+        assert "checkpoint saved" in err and "--resume" in err, err
+        done = checkpoints.steps(out / "checkpoints")[0]
+        assert 1 <= done < 6 and not list((out / "checkpoints").glob("*tmp*"))
+        assert cli(*SIGNALLED, "--resume", "--out", out) == 0
+        got = metrics_and_params(out)
+        assert got[0] == want[0]
+        np.testing.assert_array_equal(got[1], want[1])
+
+
+def test_ctrl_c_during_a_long_replay_exits_130(finished):
+    import signal
+    import time
+
+    p = start("cpgjax.replay", finished, "--algorithm", "pibb", "--steps", 100_000)
+    time.sleep(4.0)  # imported; building the episode or stepping Gymnasium's environment
+    t = time.perf_counter()
+    assert p.poll() is None
+    p.send_signal(signal.SIGINT)
+    assert "stopped" in stopped(p, 130)
+    assert time.perf_counter() - t < 15  # the whole replay takes longer
+
+
+# -- issue 23: a full disk during a checkpoint write ---------------------------------------
+
+
+def test_full_disk_during_a_checkpoint_write_is_one_line(tmp_path):
+    import subprocess
+
+    disk = tmp_path / "disk"
+    disk.mkdir()
+    mounted = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=120k", "tmpfs", str(disk)],
+                             capture_output=True)  # fmt: skip
+    if mounted.returncode:
+        pytest.skip(f"cannot mount a small tmpfs: {mounted.stderr.decode().strip()}")
+    try:  # room for config.json, metrics.csv and one checkpoint, not for two
+        p = start("cpgjax.run", *SIGNALLED, "--out", disk / "run")
+        _, err = p.communicate(timeout=300)
+        assert p.returncode == 2, err[-3000:]
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err[-3000:]
+        assert "No space left on device while writing checkpoint" in err, err
+        assert "continue with --resume" in err
+    finally:
+        subprocess.run(["umount", str(disk)], check=True)
+
+
+def test_a_failing_checkpoint_write_raises_one_oserror(tmp_path, capsys, monkeypatch):
+    """The same without a small disk: orbax's own JSON write fails at its lowest level."""
+    import errno
+    import gc
+    import logging
+    import sys
+    import threading
+    import time
+
+    from etils import epath
+
+    def full(self, *a, **k):
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(type(epath.Path(tmp_path)), "write_text", full)
+    names = checkpoints._Quiet.LOGGERS
+    before = ({n: logging.getLogger(n).level for n in names},
+              (threading.excepthook, sys.excepthook, sys.unraisablehook))  # fmt: skip
+    try:
+        with pytest.raises(OSError, match="No space left on device while writing checkpoint 1"):
+            checkpoints.save(tmp_path / "ck", {"a": np.zeros(3)}, {}, {"generation": 1})
+        time.sleep(1.0)  # tensorstore's writes in flight report on their own a moment later
+        gc.collect()
+        assert capsys.readouterr().err == ""
+    finally:  # a failed save keeps orbax quiet for the rest of the process: undo it here
+        for n, level in before[0].items():
+            logging.getLogger(n).setLevel(level)
+        threading.excepthook, sys.excepthook, sys.unraisablehook = before[1]
+
+
+# -- issue 23: a folder that lost config.json, --force, leftovers of --force -----------------
+
+
+def test_resume_without_config_json_uses_the_checkpoints_record(finished, tmp_path, capsys):
+    out = copy_of(finished, tmp_path)
+    original = json.loads((out / "config.json").read_text())
+    (out / "config.json").unlink()
+    capsys.readouterr()
+    one_line_error(capsys, cli("alternating", "--quiet", "--out", out), "already holds a run",
+                   "--resume", "--force")  # fmt: skip
+    assert cli("alternating", "--resume", "--quiet", "--generations", 4, "--out", out) == 0
+    text = capsys.readouterr().out
+    assert "has no config.json; resuming with the configuration recorded in its checkpoint " \
+        "of generation 3" in text  # fmt: skip
+    saved = json.loads((out / "config.json").read_text())
+    assert saved["members"][0]["generations"] == 4
+    saved["members"][0]["generations"] = 3
+    assert saved == original
+    summary = json.loads((out / "summary.json").read_text())
+    assert summary["generations"] == 4
+
+
+def test_force_says_what_it_deletes(finished, tmp_path, capsys):
+    out = copy_of(finished, tmp_path)
+    run.prepare_out(out, resume=False, force=True)
+    line = capsys.readouterr().out.strip()
+    assert line == (
+        f"cpgjax: --force deletes {out}: best_params_pibb.npz, checkpoints/ "
+        "(generation 3), config.json, metrics.csv, reward_curve.png, summary.json"
+    )
+    assert out.is_dir() and not any(out.iterdir())  # fmt: skip
+
+
+def test_what_an_interrupted_force_left_is_no_dead_end(tmp_path, capsys):
+    out = tmp_path / "run"
+    (out / "nominal").mkdir(parents=True)  # an experiment's folder of `all`
+    (out / "nominal" / "metrics.csv").write_text("x")
+    (out / "reward_curve.png").write_bytes(b"x")
+    (out / ".summary.json.k2j3.tmp").write_text("x")  # an atomic write cut short
+    (out / "tensorboard").mkdir()
+    one_line_error(capsys, cli("all", "--quiet", "--out", out), "holds what is left of a cpgjax",
+                   "nothing to resume", "pass --force")  # fmt: skip
+    one_line_error(capsys, cli("all", "--resume", "--quiet", "--out", out), "nothing to resume")
+    run.prepare_out(out, resume=False, force=True)
+    assert capsys.readouterr().out.strip() == (
+        f"cpgjax: --force deletes {out}: .summary.json.k2j3.tmp, nominal/, reward_curve.png, "
+        "tensorboard/"
+    )
+    assert not any(out.iterdir())
+    # a folder with files cpgjax never writes is not deleted
+    (out / "notes.txt").write_text("mine")
+    (out / "metrics.csv").write_text("x")
+    one_line_error(capsys, cli("nominal", *TINY, "--force", "--out", out), "--force refused",
+                   "notes.txt")  # fmt: skip
+    one_line_error(capsys, cli("nominal", *TINY, "--out", out), "not a cpgjax run folder")
+    assert (out / "notes.txt").exists()
+
+
+# -- issue 23: messages that said the wrong thing ------------------------------------------
+
+
+def test_memory_check_when_even_one_seed_does_not_fit(tmp_path, capsys):
+    code = cli("nominal", *TINY[:-2], "--algorithm", "ea", "--ea-pop-size", 100_000,
+               "--steps", 1_000_000, "--out", tmp_path / "r")  # fmt: skip
+    err = one_line_error(capsys, code, "even --seeds 1 needs about", "allowed: --steps <= ",
+                         "a smaller population (--ea-pop-size=100000)")  # fmt: skip
+    assert "--seeds <= 0" not in err
+
+
+def test_resume_of_a_finished_run_whose_checkpoints_were_deleted(finished, tmp_path, capsys):
+    out = copy_of(finished, tmp_path)
+    shutil.rmtree(out / "checkpoints")
+    assert cli("alternating", "--resume", "--quiet", "--out", out) == 0
+    text = capsys.readouterr().out
+    assert "holds a finished run (3 generations, says its summary.json) but no checkpoint" in text
+    assert "no checkpoint to resume" not in text
+
+
+def test_an_unreachable_coordinator_is_one_line(tmp_path):
+    import os
+    import socket
+    import subprocess
+    import sys
+    import time
+
+    with socket.socket() as s:  # a free port: process 0 waits there for a process 1 that
+        s.bind(("127.0.0.1", 0))  # never comes
+        port = s.getsockname()[1]
+    env = dict(os.environ, CPGJAX_INIT_TIMEOUT="3")
+    t = time.perf_counter()
+    procs = {
+        pid: subprocess.Popen(
+            [
+                sys.executable,
+                "-m",
+                "cpgjax.run",
+                *SIGNALLED,
+                "--out",
+                str(tmp_path / str(pid)),
+                "--process-id",
+                str(pid),
+                "--num-processes",
+                "2",
+                "--coordinator",
+                address,
+            ],
+            env=env,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.PIPE,
+            text=True,
+        )  # fmt: skip
+        for pid, address in ((1, "127.0.0.1:1"), (0, f"127.0.0.1:{port}"))
+    }
+    for pid, p in procs.items():
+        _, err = p.communicate(timeout=60)
+        assert p.returncode == 2, err[-2000:]
+        assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err[-2000:]
+        assert ("did not answer in 3 s" if pid else "did not join process 0 in 3 s") in err
+    assert time.perf_counter() - t < 60
