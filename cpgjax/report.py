@@ -112,6 +112,33 @@ def load_metrics(path: Path) -> tuple[dict, dict, np.ndarray]:
     return best, steps, wall
 
 
+def read_summary(path: Path) -> dict:
+    """A summary.json, checked for what the report reads (BadFile naming what is wrong)."""
+    from cpgjax import io
+
+    s = io.read_json(path)
+    algs = s.get("algorithms") if isinstance(s, dict) else None
+    if not isinstance(algs, dict) or not all(isinstance(a, dict) for a in algs.values()):
+        raise io.BadFile(f"{path}: 'algorithms' is not an object of strategies")
+    for name, a in algs.items():
+        rows = a.get("evaluation")
+        if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
+            raise io.BadFile(f"{path}: algorithms.{name}.evaluation is not a list of rows")
+        for r in rows:
+            for k in ("cpg_set", "noise_sigma", "mean_return", "mean_velocity"):
+                v = r.get(k)
+                ok = (
+                    isinstance(v, str)
+                    if k == "cpg_set"
+                    else v is None or isinstance(v, int | float)
+                )
+                if not ok:
+                    raise io.BadFile(f"{path}: algorithms.{name}.evaluation {k}={v!r} is not valid")
+    if not isinstance(s.get("device", ""), str):
+        raise io.BadFile(f"{path}: device={s.get('device')!r} is not a string")
+    return s
+
+
 def discover(paths: list[Path]) -> list[Record]:
     """Every run folder under ``paths`` (metrics.csv beside a config.json), sorted by path."""
     from cpgjax import io
@@ -131,7 +158,7 @@ def discover(paths: list[Path]) -> list[Record]:
             raise io.BadFile(f"{folder}/config.json has no member of experiment {experiment!r}")
         best, steps, wall = load_metrics(folder / "metrics.csv")
         summary = (
-            io.read_json(folder / "summary.json") if (folder / "summary.json").exists() else None
+            read_summary(folder / "summary.json") if (folder / "summary.json").exists() else None
         )
         # named from the path it was found under (with that path's name when several)
         rel = os.path.relpath(folder, root.parent if len(paths) > 1 else root)

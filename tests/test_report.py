@@ -1,0 +1,99 @@
+"""The claims' verdict rules by hand, and the report on run folders it did not write."""
+
+import json
+import shutil
+
+import numpy as np
+import pytest
+from scipy import stats as sps
+
+from cpgjax import claims, report, run, stats
+
+ABOVE = claims.Claim("6", "alternating", "EA above 1000", "above", "ea", value=1000)
+NEAR = claims.Claim("7", "alternating_noisy", "EA ≈ 1200", "near", "ea", value=1200, margin=0.2)
+LESS = claims.Claim("5a", "nominal_fixed", "EA below PI^BB", "less", "ea", "pibb")
+EQUAL = claims.Claim("5b", "nominal", "EA matches PI^BB", "equal", "ea", "pibb", margin=0.2)
+
+
+@pytest.mark.parametrize(
+    "claim,finals,verdict",
+    [
+        # 1200 ± t(0.975, 2) 50 / sqrt(3) = 1200 ± 124: wholly above 1000
+        (ABOVE, {"ea": [1150, 1200, 1250]}, "reproduced (provisional)"),
+        (ABOVE, {"ea": [750, 800, 850]}, "not reproduced (provisional)"),  # 800 ± 124
+        (ABOVE, {"ea": [1100, 1200, 1300]}, "undecided (provisional)"),  # 1200 ± 248
+        (ABOVE, {"ea": np.linspace(1050, 1150, 10)}, "reproduced"),  # 10 seeds: not provisional
+        (NEAR, {"ea": np.linspace(1150, 1250, 10)}, "reproduced"),
+        (NEAR, {"ea": np.linspace(500, 600, 10)}, "not reproduced"),
+        (LESS, {"ea": [100, 110, 120], "pibb": [1000, 1010, 1020]}, "reproduced (provisional)"),
+        (LESS, {"ea": [1000, 1010, 1020], "pibb": [100, 110, 120]}, "not reproduced (provisional)"),
+        (
+            EQUAL,
+            {"ea": np.linspace(990, 1010, 10), "pibb": np.linspace(995, 1015, 10)},
+            "reproduced",
+        ),  # noqa: E501
+        (
+            EQUAL,
+            {"ea": np.linspace(400, 420, 10), "pibb": np.linspace(995, 1015, 10)},
+            "not reproduced",
+        ),  # noqa: E501
+        (ABOVE, {"pibb": [1, 2]}, None),  # the claim's strategy did not train
+        (ABOVE, {"ea": [1500]}, "undecided (provisional)"),  # one seed: no interval
+    ],
+)
+def test_verdicts_by_their_rules(claim, finals, verdict):
+    row = claims.judge(claim, {k: np.asarray(v, float) for k, v in finals.items()})
+    assert (row and row["verdict"]) == verdict
+
+
+def test_welch_interval_by_hand():
+    a, b = np.array([1.0, 2, 3]), np.array([2.0, 4, 6])
+    va, vb = 1.0 / 3, 4.0 / 3  # sample variances over n = 3
+    df = (va + vb) ** 2 / (va**2 / 2 + vb**2 / 2)
+    half = sps.t.ppf(0.975, df) * np.sqrt(va + vb)
+    d = stats.difference(a, b)
+    assert d["mean"] == -2.0 and d["n"] == [3, 3]
+    assert d["ci95"] == pytest.approx(half, rel=1e-12) and 3.9 < half < 4.3
+
+
+@pytest.fixture(scope="module")
+def finished(tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs") / "alternating_noisy"
+    args = ["alternating_noisy", "--generations", "2", "--steps", "10", "--seeds", "2",
+            "--eval-episodes", "1", "--quiet", "--backend", "mujoco",
+            "--out", str(out)]  # fmt: skip
+    assert run.main(args) == 0
+    return out
+
+
+def test_report_decides_each_claim_of_a_run(finished, tmp_path):
+    assert report.main([str(finished.parent), "--out", str(tmp_path / "rep"), "--no-sweep",
+                        "--no-render"]) == 0  # fmt: skip
+    md = (tmp_path / "rep" / "results.md").read_text()
+    rows = [line for line in md.splitlines() if line.startswith("| 7 |")]
+    assert len(rows) == 3 and all("`alternating_noisy`" in r for r in rows)
+    assert all("(provisional)" in r and "| 2 |" in r for r in rows)
+    assert "| 5a | EA (fixed centres) below PI^BB | no run yet | 0 |" in md
+    assert (tmp_path / "rep" / "fig7_alternating_noisy.png").read_bytes()[:4] == b"\x89PNG"
+
+
+@pytest.mark.parametrize(
+    "change,words",
+    [
+        (lambda s: dict(s, steps="abc"), None),  # not read: the config holds the steps
+        (lambda s: dict(s, algorithms=[]), "'algorithms' is not an object of strategies"),
+        (lambda s: {**s, "algorithms": {"ea": {"evaluation": [{"cpg_set": 3}]}}}, "cpg_set=3"),
+        (lambda s: dict(s, device=5), "device=5 is not a string"),
+    ],
+)
+def test_report_on_an_odd_summary(finished, tmp_path, capsys, change, words):
+    runs = tmp_path / "runs"
+    shutil.copytree(finished, runs / finished.name)
+    path = runs / finished.name / "summary.json"
+    path.write_text(json.dumps(change(json.loads(path.read_text()))))
+    code = report.main([str(runs), "--no-sweep", "--no-render"])
+    err = capsys.readouterr().err.strip()
+    if words is None:
+        assert code == 0, err
+    else:
+        assert code == 2 and words in err and len(err.splitlines()) == 1, err
