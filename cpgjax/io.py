@@ -155,3 +155,24 @@ def _clean(obj):
     if isinstance(obj, np.integer):
         return int(obj)
     return obj
+
+
+def exit_code(prog: str, body) -> int:
+    """Run a command's ``body()`` (its exit code) and turn what it raises into one line on
+    stderr and an exit code: 2 for bad input or a file it cannot read or write, the
+    signal's code (130, 143) when it was stopped."""
+    import sys
+
+    from cpgjax import fields, interrupts
+
+    try:
+        return body()
+    except (BadFile, fields.ConfigError, ValueError) as e:
+        print(f"{prog}: error: {e}", file=sys.stderr)
+        return 2
+    except OSError as e:
+        print(f"{prog}: error: {os_error_text(e)}", file=sys.stderr)
+        return 2
+    except (interrupts.Stopped, KeyboardInterrupt) as e:
+        print(f"\n{prog}: stopped", file=sys.stderr)
+        return getattr(e, "exit_code", 130)

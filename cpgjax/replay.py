@@ -289,42 +289,33 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from cpgjax import io
 
-    try:
-        args = _checked(args)
-        if args.video or args.strip:
-            headless_gl()
-        theta, member = load_policy(args.run_dir, args.algorithm, args.seed_index)
-        render = args.every if (args.video or args.strip) else 0
-        r = replay(
-            theta,
-            member,
-            cpg_set=args.cpg_set,
-            noise_sigma=args.noise_sigma,
-            key=args.key,
-            render_every=render,
-            steps=args.steps,
-        )
-        print(
-            f"{member.label} seed index {args.seed_index}, CPG set {args.cpg_set}, {r.steps} steps"
-        )
-        print(f"  Gymnasium {r.gym_id} return: {r.gym_return:.4f} ({r.steps} steps)")
-        print(f"  cpgjax return: {r.cpgjax_return:.4f}")
-        print(
-            f"  distance {r.distance:.2f} m, mean velocity {r.distance / (r.steps * r.dt):.2f} m/s"
-        )
-        if args.video:
-            print(f"  video: {write_video(args.video, r.frames)}")
-        if args.strip:
-            print(f"  frames: {write_strip(args.strip, r.frames, title=member.label)}")
-    except (ValueError, io.BadFile) as e:
-        print(f"cpgjax.replay: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:
-        print(f"cpgjax.replay: error: {io.os_error_text(e)}", file=sys.stderr)
-        return 2
-    except (interrupts.Stopped, KeyboardInterrupt) as e:
-        print("\ncpgjax.replay: stopped", file=sys.stderr)
-        return getattr(e, "exit_code", 130)
+    return io.exit_code("cpgjax.replay", lambda: _main(args))
+
+
+def _main(args: argparse.Namespace) -> int:
+    args = _checked(args)
+    if args.video or args.strip:
+        headless_gl()
+    theta, member = load_policy(args.run_dir, args.algorithm, args.seed_index)
+    render = args.every if (args.video or args.strip) else 0
+    r = replay(
+        theta,
+        member,
+        cpg_set=args.cpg_set,
+        noise_sigma=args.noise_sigma,
+        key=args.key,
+        render_every=render,
+        steps=args.steps,
+    )
+    print(f"{member.label} seed index {args.seed_index}, CPG set {args.cpg_set}")
+    print(f"  Gymnasium {r.gym_id} return: {r.gym_return:.4f} ({r.steps} steps)")
+    print(f"  cpgjax return: {r.cpgjax_return:.4f}")
+    speed = r.distance / (r.steps * r.dt)
+    print(f"  distance {r.distance:.2f} m, mean velocity {speed:.2f} m/s")
+    if args.video:
+        print(f"  video: {write_video(args.video, r.frames)}")
+    if args.strip:
+        print(f"  frames: {write_strip(args.strip, r.frames, title=member.label)}")
     return 0
 
 

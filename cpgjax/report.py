@@ -484,31 +484,24 @@ def main(argv=None) -> int:
     ap.add_argument("--no-sweep", action="store_true", help="skip the noise-robustness sweep")
     ap.add_argument("--no-render", action="store_true", help="skip rendering the gaits")
     args = ap.parse_args(argv)
-    from cpgjax import fields, io, replay
+    from cpgjax import io, replay
 
-    try:
+    def body() -> int:
         missing = [p for p in args.paths if not p.exists()]
         if missing:
             raise io.BadFile(f"{missing[0]} does not exist")
         if not any(any(p.rglob("metrics.csv")) for p in args.paths):
-            raise io.BadFile(
-                f"no run folders under {', '.join(map(str, args.paths))} (no metrics.csv)"
-            )
+            where = ", ".join(map(str, args.paths))
+            raise io.BadFile(f"no run folders under {where} (no metrics.csv)")
         if not args.no_render:
             replay.headless_gl()
-        path = write(list(args.paths), args.out or args.paths[0] / "report", markdown=args.markdown,
-                     sweep=not args.no_sweep, render=not args.no_render)  # fmt: skip
-    except (io.BadFile, fields.ConfigError, ValueError) as e:
-        print(f"cpgjax.report: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:
-        print(f"cpgjax.report: error: {io.os_error_text(e)}", file=sys.stderr)
-        return 2
-    except (interrupts.Stopped, KeyboardInterrupt) as e:
-        print("\ncpgjax.report: stopped", file=sys.stderr)
-        return getattr(e, "exit_code", 130)
-    print(f"report: {path}")
-    return 0
+        out = args.out or args.paths[0] / "report"
+        path = write(list(args.paths), out, markdown=args.markdown, sweep=not args.no_sweep,
+                     render=not args.no_render)  # fmt: skip
+        print(f"report: {path}")
+        return 0
+
+    return io.exit_code("cpgjax.report", body)
 
 
 if __name__ == "__main__":

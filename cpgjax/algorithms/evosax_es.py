@@ -45,13 +45,18 @@ class ESConfig(Checked):
     )
 
 
+def _antithetic_population():
+    """The population of a strategy that samples antithetic pairs: even."""
+    return setting(
+        20, "episodes per generation (even: antithetic pairs)", low=2, high=100_000, even=True
+    )
+
+
 @dataclasses.dataclass(frozen=True)
 class OpenESConfig(ESConfig):
     """OpenAI-ES: antithetic sampling, a gradient step by an optax optimiser."""
 
-    population: int = setting(
-        20, "episodes per generation (even: antithetic pairs)", low=2, high=100_000, even=True
-    )
+    population: int = _antithetic_population()
     optimizer: str = setting(
         "adam", "optimiser (ours: adam; evosax's: sgd)", choices=("adam", "sgd")
     )
@@ -64,9 +69,7 @@ class OpenESConfig(ESConfig):
 class PGPEConfig(ESConfig):
     """PGPE: antithetic sampling, ClipUp steps."""
 
-    population: int = setting(
-        20, "episodes per generation (even: antithetic pairs)", low=2, high=100_000, even=True
-    )
+    population: int = _antithetic_population()
     learning_rate: float = setting(
         0.05, "ClipUp step (ours: 0.05; evosax's: 0.01)", low=0.0, high=10.0, low_open=True
     )
