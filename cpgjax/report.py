@@ -68,7 +68,8 @@ class Record:
             self.run.backend,
             f"{m.generations} gens (window {self.window})",
         ]
-        return f"`{self.label}`: " + ", ".join(bits) + ("" if self.summary else ", unfinished")
+        done = next(iter(self.best.values())).shape[1]
+        return f"`{self.label}`: " + ", ".join(bits) + ("" if self.summary else f", at {done}")
 
     @property
     def window(self) -> int:
@@ -189,6 +190,8 @@ def claims_table(records: list[Record]) -> list[str]:
         for r in records:
             if r.experiment == c.experiment and r.body == "half_cheetah":
                 x = claims.judge(c, {s: r.final(s) for s in r.best})
+                if x is not None and r.summary is None:  # a claim is about the finished run
+                    x["verdict"] = "undecided (unfinished)"
                 rows += [(r, x)] if x is not None else []
         if not rows:
             lines.append(
