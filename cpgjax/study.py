@@ -435,46 +435,44 @@ def _hours(seconds: float) -> str:
 def main(argv=None) -> int:
     interrupts.install()
     args = _parser().parse_args(argv)
-    from cpgjax import fields, io, physics, runner
+    from cpgjax import io
 
+    return io.exit_code("cpgjax.study", lambda: _main(args))
+
+
+def _main(args: argparse.Namespace) -> int:
+    from cpgjax import physics, runner
+
+    _check(args)
+    study = get(args.study)
+    only = set(args.only.split(",")) if args.only else None
+    unknown = sorted(only - {r.name for r in study.runs}) if only else []
+    if unknown:
+        names = ", ".join(r.name for r in study.runs)
+        raise ValueError(f"--only: {study.name} has no run {unknown[0]!r}; allowed: {names}")
+    backend, reason = physics.resolve(args.backend)
+    planned = plan(
+        study, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
+        generations=args.generations, steps=args.steps, only=only, body=args.body,
+        auto=args.backend == "auto",
+    )  # fmt: skip
+    if not planned:
+        raise ValueError(f"--body {args.body}: {study.name} has no run of that body")
+    if args.list:
+        rate = measured_rate(args.out, backend)
+        list_runs(planned, rate or THROUGHPUT[backend], rate is not None)
+        return 0
     try:
-        _check(args)
-        study = get(args.study)
-        only = set(args.only.split(",")) if args.only else None
-        unknown = sorted(only - {r.name for r in study.runs}) if only else []
-        if unknown:
-            raise ValueError(f"--only: {study.name} has no run {unknown[0]!r}; allowed: "
-                             f"{', '.join(r.name for r in study.runs)}")  # fmt: skip
-        backend, reason = physics.resolve(args.backend)
-        planned = plan(
-            study, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
-            generations=args.generations, steps=args.steps, only=only, body=args.body,
-            auto=args.backend == "auto",
-        )  # fmt: skip
-        if not planned:
-            raise ValueError(f"--body {args.body}: {study.name} has no run of that body")
-        if args.list:
-            rate = measured_rate(args.out, backend)
-            list_runs(planned, rate or THROUGHPUT[backend], rate is not None)
-            return 0
         n = train(planned, budget_minutes=args.budget_minutes, quiet=args.quiet,
                   chunk=args.chunk, checkpoint_every=args.checkpoint_every)  # fmt: skip
-        left = [p for p in planned if p.status != "finished"]
-        print(f"cpgjax.study: {study.name}: {n} run(s) finished now; "
-              f"{len(planned) - len(left)} of {len(planned)} finished")  # fmt: skip
-        return 0
-    except (ValueError, fields.ConfigError, io.BadFile, runner.RunError) as e:
-        print(f"cpgjax.study: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:
-        print(f"cpgjax.study: error: {io.os_error_text(e)}", file=sys.stderr)
-        return 2
+    except runner.RunError as e:
+        raise ValueError(str(e)) from None
     except runner.Interrupted as e:
         print(f"\ncpgjax.study: {e}; run the same command to continue", file=sys.stderr)
         return interrupts.EXIT_CODES[e.signal] if e.signal else 3
-    except (interrupts.Stopped, KeyboardInterrupt) as e:
-        print("\ncpgjax.study: stopped before training", file=sys.stderr)
-        return getattr(e, "exit_code", 130)
+    done = sum(p.status == "finished" for p in planned)
+    print(f"cpgjax.study: {study.name}: {n} run(s) finished now; {done} of {len(planned)} finished")
+    return 0
 
 
 if __name__ == "__main__":
