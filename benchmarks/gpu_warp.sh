@@ -10,11 +10,12 @@ nvidia-smi --query-gpu=name,memory.total,driver_version --format=csv | tee "$out
 python3 -c "import jax, mujoco, warp, importlib.metadata as m; print('jax', jax.__version__, jax.devices(), 'mujoco', mujoco.__version__, 'mujoco-mjx', m.version('mujoco-mjx'), 'warp', warp.__version__)" 2>&1 | tee -a "$out/env.txt"
 if [ "${PHYSICS:-1}" = 1 ]; then
   (cd benchmarks
-   timeout 150 python3 physics_throughput.py --engines "raw mjwarp" warp --batch 1200 16384 131072 --steps 100 --repeats 2
-   timeout 60 python3 physics_throughput.py --engines "raw rollout" mujoco --batch 1200 16384 --steps 100 --repeats 1
-   timeout 60 python3 physics_throughput.py --engines "raw mjwarp" warp --batch 524288 1048576 --steps 100 --repeats 1
-   timeout 75 python3 physics_throughput.py --engines mjx "mjx, its own line search" --batch 1200 --steps 100 --repeats 1
-   timeout 60 python3 physics_throughput.py --engines "warp, episode graph" --batch 1200 16384 --steps 100 --repeats 2
+   t="python3 physics_throughput.py --steps 100"
+   timeout 150 $t --engines "raw mjwarp" warp --batch 1200 16384 131072 --repeats 2
+   [ "${C_ROWS:-1}" = 1 ] && timeout 60 $t --engines "raw rollout" mujoco --batch 1200 16384 --repeats 1
+   timeout 70 $t --engines "raw mjwarp" warp --batch 524288 1048576 2097152 --repeats 1
+   timeout 90 $t --engines mjx "mjx, its own line search" --batch 1200 16384 --repeats 1
+   timeout 60 $t --engines "warp, episode graph" "raw mjwarp, no early exit" --batch 1200 16384 --repeats 2
   ) 2>&1 | grep -v "^Module" | tee "$out/physics.txt"
 fi
 if [ "${RUN_S:-0}" -gt 0 ]; then

@@ -10,6 +10,13 @@ called directly from NumPy on the same actions and threads (the ceiling for the
 
 ``raw mjwarp`` is MuJoCo Warp driven directly from Python (one CUDA graph per env step),
 the ceiling of the ``warp`` backend as ``raw rollout`` is the ``mujoco`` backend's.
+
+The error column compares each row's result with the C engine's on the same inputs
+(float64): episode returns for the backends, the final x position for the raw rows;
+the median and the largest of |a - c| / max(1, |c|) over the batch (batches up to
+``--error-max-batch``).  Beside it, the same numbers for the C engine against itself with
+the start state nudged by float32's resolution (1e-7): how far round-off alone carries
+these gaits, the scale an engine in float32 is judged on.
 """
 
 from __future__ import annotations
@@ -78,9 +85,11 @@ def raw_rollout(acts, qp, qv):
     return run
 
 
-def raw_mjwarp(acts, qp, qv):
+def raw_mjwarp(acts, qp, qv, conditional: bool = True):
     """MJWarp used directly, as its own benchmarks do: no JAX, one CUDA graph of
-    ``frame_skip`` steps per env step launched from Python, ctrl copied in before each."""
+    ``frame_skip`` steps per env step launched from Python, ctrl copied in before each.
+    ``conditional=False`` turns off MuJoCo Warp's default early exit of the solver (a
+    conditional node of the graph) and runs every solver iteration instead."""
     import warp as wp
 
     from cpgjax.physics import warp as pw
@@ -89,6 +98,7 @@ def raw_mjwarp(acts, qp, qv):
     n, t, nu = acts.shape
     ncon, njmax = pw.buffer_sizes(m)
     mw = pw.mjw.put_model(m)
+    mw.opt.graph_conditional = conditional
     d = pw.mjw.make_data(m, nworld=n, naconmax=ncon * n, njmax=njmax)
     ctrl = wp.array(np.ascontiguousarray(np.swapaxes(np.asarray(acts, np.float32), 0, 1)))
     qp0, qv0 = wp.array(np.asarray(qp, np.float32)), wp.array(np.asarray(qv, np.float32))
@@ -121,6 +131,21 @@ def raw_mjwarp(acts, qp, qv):
     return run
 
 
+def reference(name: str, acts, qp, qv, nudge: float = 0.0):
+    """The C engine's result of the same kind as row ``name``'s (see the module doc), from
+    the start state scaled by ``1 + nudge``."""
+    qp = np.asarray(qp, np.float64) * (1 + nudge)
+    if name.startswith("raw"):
+        return raw_rollout(acts, qp, qv)()
+    return np.asarray(engines()["mujoco"][1](acts, qp, qv)())
+
+
+def error_text(got, want) -> str:
+    got, want = np.asarray(got, np.float64), np.asarray(want, np.float64)
+    rel = np.abs(got - want) / np.maximum(1.0, np.abs(want))
+    return f"{np.median(rel):.1e} / {rel.max():.1e}"
+
+
 def engines() -> dict:
     """Row label -> (backend family, factory of a timed call on (acts, qp, qv))."""
 
@@ -141,6 +166,7 @@ def engines() -> dict:
         "raw rollout": ("mujoco", raw_rollout),
         "mujoco": ("mujoco", jitted("mujoco")),
         "raw mjwarp": ("warp", raw_mjwarp),
+        "raw mjwarp, no early exit": ("warp", functools.partial(raw_mjwarp, conditional=False)),
         "warp": ("warp", jitted("warp", opts(warp=dict(graph="step")))),
         "warp, episode graph": ("warp", jitted("warp", opts(warp=dict(graph="episode")))),
         "mjx": ("mjx", jitted("mjx", opts(mjx=dict(while_linesearch=True)))),
@@ -174,6 +200,12 @@ def main(argv=None) -> list[dict]:
         help="episode length for mjx/warp on a CPU (default 100)",
     )
     ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument(
+        "--error-max-batch",
+        type=int,
+        default=16384,
+        help="compare with the C engine up to this batch (default 16384; 0: never)",
+    )
     args = ap.parse_args(argv)
 
     on_cpu = jax.default_backend() == "cpu"
@@ -183,9 +215,10 @@ def main(argv=None) -> list[dict]:
     )
     print(
         "| engine | batch | steps | compile s | run s | env steps/s | vs raw rollout "
-        "| ms per env step of the batch | peak JAX device memory GB |"
+        "| ms per env step of the batch | peak JAX device memory GB "
+        "| error vs C, median / max | C nudged 1e-7 vs C |"
     )
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
     rows, failed = [], set()
     for batch in args.batch:
         raw_rate = None
@@ -197,7 +230,8 @@ def main(argv=None) -> list[dict]:
             steps = args.slow_steps_on_cpu if slow else args.steps
             try:
                 acts, qp, qv = inputs(batch, steps)
-                first, best = time_call(make(acts, qp, qv), args.repeats)
+                call = make(acts, qp, qv)
+                first, best = time_call(call, args.repeats)
             except Exception as e:  # out of device memory: the largest batch is found
                 print(f"| {name} | {batch} | {steps} | failed: {str(e).splitlines()[0][:100]} |")
                 failed.add(name)
@@ -214,11 +248,16 @@ def main(argv=None) -> list[dict]:
                 rate=rate,
                 ratio=rate / raw_rate if raw_rate else float("nan"),
             )
-            rows.append(row)
+            error = chaos = "-"
+            if batch <= args.error_max_batch and name not in ("raw rollout", "mujoco"):
+                want = reference(name, acts, qp, qv)
+                error = error_text(call(), want)
+                chaos = error_text(reference(name, acts, qp, qv, 1e-7), want)
+            rows.append(dict(row, error=error, chaos=chaos))
             print(
                 f"| {name} | {batch} | {steps} | {row['compile']:.1f} | "
                 f"{best:.3f} | {rate:,.0f} | {row['ratio']:.2f} | "
-                f"{1e3 * best / steps:.3f} | {peak_gb()} |",
+                f"{1e3 * best / steps:.3f} | {peak_gb()} | {error} | {chaos} |",
                 flush=True,
             )
     return rows

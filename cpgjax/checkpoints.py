@@ -165,7 +165,44 @@ class _Quiet:
             for n, level in self.levels.items():
                 logging.getLogger(n).setLevel(level)
             threading.excepthook, sys.excepthook, sys.unraisablehook = self.hooks
+            _drop_orphaned_callbacks()
         return False
+
+
+def _drop_orphaned_callbacks() -> None:
+    """Keep out of stderr what orbax's abandoned work reports after a failed read or write
+    (nothing is lost): tensorstore's late callbacks into the event loop orbax has closed
+    ("Event loop is closed"), and the tasks it never awaited ("... exception was never
+    retrieved"; only orbax uses asyncio here)."""
+    import sys
+    import threading
+
+    asyncio_log = logging.getLogger("asyncio")
+    if not any(isinstance(f, _Orphans) for f in asyncio_log.filters):
+        asyncio_log.addFilter(_Orphans())
+    previous = sys.unraisablehook
+    if getattr(previous, "drops_orphans", False):
+        return
+
+    def hook(u):
+        orphan = isinstance(u.exc_value, RuntimeError) and str(u.exc_value) == (
+            "Event loop is closed"
+        )
+        if not orphan or threading.current_thread() is threading.main_thread():
+            previous(u)
+
+    hook.drops_orphans = True
+    sys.unraisablehook = hook
+
+
+class _Orphans(logging.Filter):
+    """Drops asyncio's reports of tasks and futures that orbax left behind."""
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        text = str(record.msg)
+        return not text.startswith(
+            ("Task exception was never retrieved", "Future exception was never retrieved")
+        )
 
 
 def _os_cause(e: BaseException) -> OSError | None:
@@ -285,6 +322,7 @@ def load(directory: Path, abstract, fingerprint: dict, legacy: dict | None = Non
         raise RunError(f"checkpoints in {directory} are unreadable ({_first_line(e)})") from None
     if not found:
         raise NoCheckpoint(f"no checkpoint to resume in {directory}")
+    _drop_orphaned_callbacks()  # a damaged step fails with reads still in flight
     problems = []
     for step in found:
         try:

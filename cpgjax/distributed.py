@@ -184,10 +184,6 @@ def _wait_for(coordinator: str, host: str, port: int, timeout: float) -> None:
         time.sleep(0.5)
 
 
-def process_count() -> int:
-    return jax.process_count()
-
-
 def is_main() -> bool:
     """True in process 0 (the one that writes files)."""
     return jax.process_index() == 0

@@ -607,3 +607,20 @@ def test_an_unreachable_coordinator_is_one_line(tmp_path):
         assert len(err.strip().splitlines()) == 1 and "Traceback" not in err, err[-2000:]
         assert ("did not answer in 3 s" if pid else "did not join process 0 in 3 s") in err
     assert time.perf_counter() - t < 60
+
+
+def test_resume_from_a_damaged_checkpoint_prints_only_its_warning(tmp_path):
+    """orbax abandons reads in flight when one fails; their late reports stay off stderr
+    (before: now and then several tracebacks, "Event loop is closed")."""
+    out = tmp_path / "run"
+    assert cli(*SIGNALLED, "--generations", 4, "--out", out) == 0
+    files = [p for p in (out / "checkpoints" / "4" / "state").rglob("d/*") if p.is_file()]
+    victim = max(files, key=lambda p: p.stat().st_size)
+    raw = bytearray(victim.read_bytes())
+    raw[len(raw) // 2 : len(raw) // 2 + 4] = bytes(b ^ 0xFF for b in raw[len(raw) // 2 :][:4])
+    victim.write_bytes(bytes(raw))
+    p = start("cpgjax.run", *SIGNALLED, "--resume", "--out", out)
+    text, err = p.communicate(timeout=300)
+    assert p.returncode == 0, err[-3000:]
+    assert "resuming from generation 3" in text
+    assert len(err.strip().splitlines()) == 1 and "is damaged" in err, err[-3000:]
