@@ -2,13 +2,14 @@
 # One GPU call after gpu_warp.sh: is the warp backend reproducible, does a killed run resume
 # to the uninterrupted numbers, and what does a generation of the paper grid cost at 10 and
 # 100 seeds.  Usage on the device machine: bash benchmarks/gpu_checks.sh OUTDIR
+# (RUNS="a" skips the second uninterrupted run; RESUME=0 the killed one, GRID=0 the timing)
 set -u
 out=${1:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=egl
 d=/tmp/gpu_checks; rm -rf "$d"; mkdir -p "$d"
 args="alternating_noisy --backend ${BACKEND:-warp} --seeds ${SEEDS:-10} --generations ${GENS:-6} --steps ${STEPS:-1000} --chunk 1 --checkpoint-every 1 --eval-episodes 1 --quiet"
 {
-  for r in a b; do
+  for r in ${RUNS:-a b}; do
     s=$(date +%s.%N)
     python3 -m cpgjax.run $args --out "$d/$r" 2>&1 | grep -v "^Module" | tail -n 3
     echo "run $r: $(python3 -c "print(round($(date +%s.%N) - $s, 1))") s"

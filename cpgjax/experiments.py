@@ -22,15 +22,19 @@ Each :class:`Experiment` is a factory: ``get("nominal").config("ea", steps=100)`
 text and its authors' code differ, a :class:`~cpgjax.config.Protocol` says which reading
 a run follows; the default is the paper's text, ``PROTOCOLS["authors-code"]`` the
 authors' code.
+
+A :class:`Study` (``study("noise")``) is a named list of :class:`StudyRun` values, the
+runs that decide the paper's claims; :mod:`cpgjax.study` trains them.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Any
 
 from cpgjax import cpg, physics
 from cpgjax.algorithms import registry
-from cpgjax.config import Protocol, TrainConfig
+from cpgjax.config import PROTOCOLS, Protocol, TrainConfig
 from cpgjax.rbfn import Network
 
 
@@ -152,3 +156,130 @@ def get(name: str) -> Experiment:
 def config(name: str, strategy: str = "ea", **overrides) -> TrainConfig:
     """``get(name).config(strategy, **overrides)``: the shorthand."""
     return get(name).config(strategy, **overrides)
+
+
+# -- studies: the runs that decide each claim (trained by cpgjax.study) -------------
+
+SEEDS = 10
+"""Seeds of a study's runs (the claims need at least 10; rows under 10 are provisional)."""
+
+THROUGHPUT = {"mujoco": 60_000, "warp": 500_000, "mjx": 25_000}
+"""Env steps per second assumed by ``--list`` when nothing was measured in the study's
+folder (measured: the C engine on a 2-core machine; MuJoCo Warp on one H200 at 1,200
+worlds; MJX on one H100; benchmarks/README.md)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class StudyRun:
+    """One run of a study: what it trains and under which reading."""
+
+    name: str
+    experiment: str
+    strategies: tuple[str, ...] = ("ea", "pibb")
+    protocol: Protocol = Protocol()
+    settings: tuple[tuple[str, Any], ...] = ()  # (strategy, its settings) where not default
+    generations: int | None = None  # None: the experiment's
+    question: str = ""  # what it decides
+
+    def members(self, backend: str, *, generations=None, steps=None) -> tuple:
+        exp = get(self.experiment)
+        own = dict(self.settings)
+        return tuple(
+            exp.config(
+                s,
+                settings=own.get(s),
+                protocol=self.protocol,
+                generations=generations or self.generations,
+                steps=steps,
+                backend=backend,
+            )
+            for s in self.strategies
+        )
+
+    def body(self) -> str:
+        return get(self.experiment).morphology
+
+
+@dataclasses.dataclass(frozen=True)
+class Study:
+    name: str
+    description: str
+    runs: tuple[StudyRun, ...]
+
+
+def _authors_but(field: dataclasses.Field) -> StudyRun:
+    paper = getattr(Protocol(), field.name)
+    return StudyRun(
+        f"authors_but_{field.name}",
+        "alternating_noisy",
+        protocol=dataclasses.replace(PROTOCOLS["authors-code"], **{field.name: paper}),
+        question=f"the authors' code with the paper's {field.name} ({paper})",
+    )
+
+
+def studies() -> dict[str, Study]:
+    from cpgjax.algorithms import ea
+
+    noise = (
+        StudyRun("paper", "alternating_noisy", question="Fig. 7 under the paper's reading"),
+        StudyRun(
+            "state_noise", "alternating_noisy", protocol=Protocol(noise="state"),
+            question="the noise in the oscillator state, fed back (the authors' code)",
+        ),
+        StudyRun(
+            "authors_code", "alternating_noisy", protocol=PROTOCOLS["authors-code"],
+            question="every switch as the authors' code",
+        ),
+        *(_authors_but(f) for f in dataclasses.fields(Protocol)),
+    )  # fmt: skip
+    paper = tuple(
+        StudyRun(e, e, question=f"Fig. {fig}")
+        for e, fig in (
+            ("nominal_fixed", "5a"), ("nominal", "5b"), ("alternating", "6"),
+            ("alternating_noisy", "7"),
+        )
+    )  # fmt: skip
+    readings = (
+        StudyRun(
+            "alternating_individual", "alternating",
+            protocol=Protocol(cpg_assignment="individual"),
+            question="Fig. 6 with a CPG set per individual (the authors' code)",
+        ),
+        StudyRun(
+            "nominal_1000", "nominal", generations=1000,
+            question="Fig. 5b: the authors' EA runs went on to about 1000 generations",
+        ),
+        StudyRun(
+            "fixed_authors_mutation", "nominal_fixed", strategies=("ea",),
+            settings=(("ea", ea.EAConfig(mutation_fraction=0.2, mutation_sigma=0.02)),),
+            question="Fig. 5a with the authors' committed fixed-centre mutation (20 %, 0.02)",
+        ),
+    )  # fmt: skip
+    every = tuple(n for n, s in registry.STRATEGIES.items() if s.available())
+    strategies = tuple(
+        StudyRun(e, e, strategies=every, question=f"every strategy on {e}")
+        for e in ("nominal", "alternating_noisy")
+    )
+    bodies = tuple(
+        StudyRun(e, e, question=f"{e.split('_')[0]}: the paper's future work")
+        for e in ("ant_nominal", "ant_alternating_noisy", "walker2d_nominal",
+                  "walker2d_alternating_noisy")
+    )  # fmt: skip
+    return {
+        s.name: s
+        for s in (
+            Study("paper", "the paper's four experiments, EA and PI^BB", paper),
+            Study("noise", "what stalls PI^BB under noise: the protocol readings", noise),
+            Study("readings", "the other protocol readings", readings),
+            Study("strategies", "every registered strategy as a baseline", strategies),
+            Study("bodies", "Ant and Walker2d", bodies),
+        )
+    }
+
+
+def study(name: str) -> Study:
+    """The named study, or a ValueError listing them (``python -m cpgjax.study``)."""
+    found = studies()
+    if name not in found:
+        raise ValueError(f"unknown study {name!r}; allowed: {', '.join(found)}")
+    return found[name]

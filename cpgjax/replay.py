@@ -56,12 +56,12 @@ def headless_gl() -> str | None:
 
 def load_policy(run_dir: Path, strategy: str, seed_index: int):
     """``(theta [D], member)`` of a run's best policy; ``member``: its :class:`TrainConfig`."""
-    from cpgjax import fields, io, run
+    from cpgjax import fields, folders, io
 
     for p in (run_dir / "config.json", run_dir / f"best_params_{strategy}.npz"):
         if not p.exists():
             raise ValueError(f"{p} does not exist; expected a finished cpgjax run folder")
-    config = run.load_saved(run_dir)
+    config = folders.load_saved(run_dir)
     experiment = run_dir.name if len(config.experiments) > 1 else config.experiments[0]
     member = next(
         (m for m in config.members if m.strategy == strategy and m.experiment == experiment),

@@ -142,8 +142,7 @@ def read_summary(path: Path) -> dict:
 
 def discover(paths: list[Path]) -> list[Record]:
     """Every run folder under ``paths`` (metrics.csv beside a config.json), sorted by path."""
-    from cpgjax import io
-    from cpgjax import run as run_cli
+    from cpgjax import folders, io
 
     found = sorted(
         {(p.parent, Path(path)) for path in paths for p in Path(path).rglob("metrics.csv")}
@@ -152,7 +151,7 @@ def discover(paths: list[Path]) -> list[Record]:
     for folder, root in found:
         if not (folder / "config.json").exists() or "checkpoints" in folder.parts:
             continue
-        run = run_cli.load_saved(folder)
+        run = folders.load_saved(folder)
         experiment = folder.name if len(run.experiments) > 1 else run.experiments[0]
         members = tuple(m for m in run.members if m.experiment == experiment)
         if not members:

@@ -1,7 +1,8 @@
 """Studies: the runs that decide each of the paper's claims, trained as one program per body.
 
-A :class:`Study` is a named list of :class:`StudyRun` values (experiment, strategies,
-protocol reading, body, strategy settings, generations); :data:`STUDIES` holds them all:
+A study (:class:`cpgjax.experiments.Study`, defined there beside the experiments it
+runs) is a named list of runs (experiment, strategies, protocol reading, body, strategy
+settings, generations):
 
 - ``paper``: the four experiments x EA and PI^BB (Figs. 5a, 5b, 6, 7);
 - ``noise``: alternating_noisy under the paper's reading, under state noise, under the
@@ -37,137 +38,9 @@ import time
 from pathlib import Path
 from typing import Any
 
-from cpgjax import interrupts
-from cpgjax.config import PROTOCOLS, Protocol
-
-SEEDS = 10
-"""Seeds of a study's runs (the claims need at least 10; rows under 10 are provisional)."""
-
-THROUGHPUT = {"mujoco": 60_000, "warp": 500_000, "mjx": 25_000}
-"""Env steps per second assumed by ``--list`` when nothing was measured in the study's
-folder (measured: the C engine on a 2-core machine; MuJoCo Warp on one H200 at 1,200
-worlds; MJX on one H100; benchmarks/README.md)."""
-
-
-@dataclasses.dataclass(frozen=True)
-class StudyRun:
-    """One run of a study: what it trains and under which reading."""
-
-    name: str
-    experiment: str
-    strategies: tuple[str, ...] = ("ea", "pibb")
-    protocol: Protocol = Protocol()
-    settings: tuple[tuple[str, Any], ...] = ()  # (strategy, its settings) where not default
-    generations: int | None = None  # None: the experiment's
-    question: str = ""  # what it decides
-
-    def members(self, backend: str, *, generations=None, steps=None) -> tuple:
-        from cpgjax import experiments
-
-        exp = experiments.get(self.experiment)
-        own = dict(self.settings)
-        return tuple(
-            exp.config(
-                s,
-                settings=own.get(s),
-                protocol=self.protocol,
-                generations=generations or self.generations,
-                steps=steps,
-                backend=backend,
-            )
-            for s in self.strategies
-        )
-
-    def body(self) -> str:
-        from cpgjax import experiments
-
-        return experiments.get(self.experiment).morphology
-
-
-@dataclasses.dataclass(frozen=True)
-class Study:
-    name: str
-    description: str
-    runs: tuple[StudyRun, ...]
-
-
-def _authors_but(field: dataclasses.Field) -> StudyRun:
-    paper = getattr(Protocol(), field.name)
-    return StudyRun(
-        f"authors_but_{field.name}",
-        "alternating_noisy",
-        protocol=dataclasses.replace(PROTOCOLS["authors-code"], **{field.name: paper}),
-        question=f"the authors' code with the paper's {field.name} ({paper})",
-    )
-
-
-def _studies() -> dict[str, Study]:
-    from cpgjax.algorithms import ea, registry
-
-    noise = (
-        StudyRun("paper", "alternating_noisy", question="Fig. 7 under the paper's reading"),
-        StudyRun(
-            "state_noise", "alternating_noisy", protocol=Protocol(noise="state"),
-            question="the noise in the oscillator state, fed back (the authors' code)",
-        ),
-        StudyRun(
-            "authors_code", "alternating_noisy", protocol=PROTOCOLS["authors-code"],
-            question="every switch as the authors' code",
-        ),
-        *(_authors_but(f) for f in dataclasses.fields(Protocol)),
-    )  # fmt: skip
-    paper = tuple(
-        StudyRun(e, e, question=f"Fig. {fig}")
-        for e, fig in (
-            ("nominal_fixed", "5a"), ("nominal", "5b"), ("alternating", "6"),
-            ("alternating_noisy", "7"),
-        )
-    )  # fmt: skip
-    readings = (
-        StudyRun(
-            "alternating_individual", "alternating",
-            protocol=Protocol(cpg_assignment="individual"),
-            question="Fig. 6 with a CPG set per individual (the authors' code)",
-        ),
-        StudyRun(
-            "nominal_1000", "nominal", generations=1000,
-            question="Fig. 5b: the authors' EA runs went on to about 1000 generations",
-        ),
-        StudyRun(
-            "fixed_authors_mutation", "nominal_fixed", strategies=("ea",),
-            settings=(("ea", ea.EAConfig(mutation_fraction=0.2, mutation_sigma=0.02)),),
-            question="Fig. 5a with the authors' committed fixed-centre mutation (20 %, 0.02)",
-        ),
-    )  # fmt: skip
-    every = tuple(n for n, s in registry.STRATEGIES.items() if s.available())
-    strategies = tuple(
-        StudyRun(e, e, strategies=every, question=f"every strategy on {e}")
-        for e in ("nominal", "alternating_noisy")
-    )
-    bodies = tuple(
-        StudyRun(e, e, question=f"{e.split('_')[0]}: the paper's future work")
-        for e in ("ant_nominal", "ant_alternating_noisy", "walker2d_nominal",
-                  "walker2d_alternating_noisy")
-    )  # fmt: skip
-    return {
-        s.name: s
-        for s in (
-            Study("paper", "the paper's four experiments, EA and PI^BB", paper),
-            Study("noise", "what stalls PI^BB under noise: the protocol readings", noise),
-            Study("readings", "the other protocol readings", readings),
-            Study("strategies", "every registered strategy as a baseline", strategies),
-            Study("bodies", "Ant and Walker2d", bodies),
-        )
-    }
-
-
-def get(name: str) -> Study:
-    """The named study, or a ValueError listing them."""
-    studies = _studies()
-    if name not in studies:
-        raise ValueError(f"unknown study {name!r}; allowed: {', '.join(studies)}")
-    return studies[name]
-
+from cpgjax import experiments, interrupts
+from cpgjax.experiments import SEEDS, THROUGHPUT, Study, StudyRun
+from cpgjax.experiments import study as get
 
 # -- planning: folders, what is finished, sizes ------------------------------------------
 
@@ -211,7 +84,7 @@ def plan(
 ) -> list[Planned]:  # fmt: skip
     """Every selected run of ``study`` with its folder and how far it is."""
     from cpgjax import config as config_lib
-    from cpgjax import run as run_cli
+    from cpgjax import folders
 
     root = out / scale_name(study.name, seeds, generations, steps, seed)
     runs = [
@@ -232,7 +105,7 @@ def plan(
         folder = root / engine / r.name
         status, done = "new", 0
         if (folder / "config.json").exists():
-            saved = run_cli.load_saved(folder)
+            saved = folders.load_saved(folder)
             if saved.legacy_fingerprint is not None:  # a first-format run keeps its numerics
                 cfg = dataclasses.replace(cfg, members=tuple(
                     dataclasses.replace(m, network=s.network)
@@ -266,16 +139,17 @@ def _generations_done(folder: Path) -> int:
 
 def measured_rate(out: Path, backend: str) -> float | None:
     """Env steps per second of the finished runs of this backend under ``out`` (their
-    summary.json), or None."""
+    summary.json: every strategy's env steps over the run's wall time), or None."""
     from cpgjax import io
 
     rates = []
     for path in out.glob(f"*/{backend}/*/summary.json"):
         try:
             s = io.read_json(path)
-            for a in s["algorithms"].values():
-                if a.get("wall_seconds"):
-                    rates.append(len(s["seeds"]) * a["env_steps_per_seed"] / a["wall_seconds"])
+            algs = s["algorithms"].values()  # trained together: one wall time for all
+            wall = max(a.get("wall_seconds") or 0 for a in algs)
+            if wall > 0:
+                rates.append(len(s["seeds"]) * sum(a["env_steps_per_seed"] for a in algs) / wall)
         except (KeyError, TypeError, ValueError):
             continue
     return None if not rates else float(sum(rates) / len(rates))
@@ -365,7 +239,7 @@ def _parser() -> argparse.ArgumentParser:
     from cpgjax import physics
 
     p = argparse.ArgumentParser(prog="python -m cpgjax.study", description=__doc__.split("\n\n")[0])
-    p.add_argument("study", help=f"one of: {', '.join(_studies())}")
+    p.add_argument("study", help=f"one of: {', '.join(experiments.studies())}")
     p.add_argument(
         "--list", action="store_true", help="print the runs, their size and time; train nothing"
     )

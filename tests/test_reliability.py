@@ -9,7 +9,18 @@ import shutil
 import numpy as np
 import pytest
 
-from cpgjax import checkpoints, experiments, fields, replay, report, run, runner, stats, trainer
+from cpgjax import (
+    checkpoints,
+    experiments,
+    fields,
+    folders,
+    replay,
+    report,
+    run,
+    runner,
+    stats,
+    trainer,
+)
 from cpgjax import cli as cli_lib
 from cpgjax import config as config_lib
 from cpgjax.algorithms import registry
@@ -512,7 +523,7 @@ def test_resume_without_config_json_uses_the_checkpoints_record(finished, tmp_pa
 
 def test_force_says_what_it_deletes(finished, tmp_path, capsys):
     out = copy_of(finished, tmp_path)
-    run.prepare_out(out, resume=False, force=True)
+    folders.prepare_out(out, resume=False, force=True)
     line = capsys.readouterr().out.strip()
     assert line == (
         f"cpgjax: --force deletes {out}: best_params_pibb.npz, checkpoints/ "
@@ -531,7 +542,7 @@ def test_what_an_interrupted_force_left_is_no_dead_end(tmp_path, capsys):
     one_line_error(capsys, cli("all", "--quiet", "--out", out), "holds what is left of a cpgjax",
                    "nothing to resume", "pass --force")  # fmt: skip
     one_line_error(capsys, cli("all", "--resume", "--quiet", "--out", out), "nothing to resume")
-    run.prepare_out(out, resume=False, force=True)
+    folders.prepare_out(out, resume=False, force=True)
     assert capsys.readouterr().out.strip() == (
         f"cpgjax: --force deletes {out}: .summary.json.k2j3.tmp, nominal/, reward_curve.png, "
         "tensorboard/"

@@ -77,10 +77,10 @@ def test_a_study_stopped_by_its_budget_resumes_to_the_uninterrupted_numbers(tmp_
 def test_study_list_and_refusals(tmp_path, capsys):
     assert study.main(["noise", "--list", "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
-    for run in study.get("noise").runs:
+    for run in experiments.study("noise").runs:
         assert run.name in text
     assert "150,100,000" in text and "all" in text  # EA 10.01 M + PI^BB 5 M env steps x 10 seeds
-    assert len(study.get("noise").runs) == 3 + len(Protocol.__dataclass_fields__)
+    assert len(experiments.study("noise").runs) == 3 + len(Protocol.__dataclass_fields__)
     for args, words in (
         (["walk"], "unknown study 'walk'; allowed: paper, noise"),
         (["noise", "--only", "nope"], "noise has no run 'nope'"),
@@ -94,7 +94,7 @@ def test_study_list_and_refusals(tmp_path, capsys):
 
 @pytest.mark.parametrize("name", ["paper", "noise", "readings", "strategies", "bodies"])
 def test_every_study_is_defined(name):
-    s = study.get(name)
+    s = experiments.study(name)
     assert s.runs and len({r.name for r in s.runs}) == len(s.runs)
     for r in s.runs:
         assert r.members("mujoco", generations=2, steps=5)  # builds and validates
