@@ -4,16 +4,17 @@
 #   bash benchmarks/gpu_session.sh checks OUTDIR    # determinism, kill-resume, grid timing
 #   bash benchmarks/gpu_session.sh grid OUTDIR      # `run all --seeds 10` end to end
 # The C engine's rows are timed first on all cores; then the GPU work runs on cores 0-3
-# and the study (STUDY, ONLY; the C engine, nice'd) on the others, stopping with a
-# checkpoint STUDY_MIN minutes in.  Its run folders are copied to OUTDIR/results: put
-# them back under results/ before the next call, which resumes them.
+# and the study (STUDY, default noise: every unfinished run in one program, or those ONLY
+# names; the C engine, nice'd) on the others, stopping with a checkpoint STUDY_MIN
+# minutes in.  Its folder is copied to OUTDIR/results: put it back under results/ before
+# the next call, which resumes it.
 set -u
 phase=$1; out=${2:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=egl
 cores=$(nproc)
 study() {
   taskset -c 4-$((cores - 1)) nice -n 19 python3 -m cpgjax.study "${STUDY:-noise}" \
-    --only "${ONLY:-authors_code,authors_but_noise}" --seeds 10 --backend mujoco \
+    ${ONLY:+--only "$ONLY"} --seeds 10 --backend mujoco \
     --budget-minutes "${STUDY_MIN:-8}" --quiet > "$out/study.log" 2>&1 &
 }
 gpu() { taskset -c 0-3 "$@"; }
@@ -38,7 +39,4 @@ case $phase in
 esac
 wait "$pid"
 echo "study exit $?" >> "$out/study.log"
-mkdir -p "$out/results"
-for run in $(echo "${ONLY:-authors_code,authors_but_noise}" | tr ',' ' '); do
-  cp -r "results/${STUDY:-noise}/mujoco/$run" "$out/results/" 2>/dev/null
-done
+mkdir -p "$out/results" && cp -r "results/${STUDY:-noise}" "$out/results/"
