@@ -111,7 +111,7 @@ def _watchdog(seconds: float, message: str, prog: str):
             return
         if signals_r in ready:
             name = signal.Signals(os.read(signals_r, 1)[0]).name
-            what = "Ctrl-C" if name == "SIGINT" else name
+            what = interrupts.describe(name)
             _give_up(f"interrupted ({what}) while waiting for the other processes", prog,
                      interrupts.EXIT_CODES.get(name, 130))  # fmt: skip
         _give_up(message, prog)

@@ -27,12 +27,17 @@ class Stopped(Exception):
     """A signal was received; the program stops here (see :data:`EXIT_CODES`)."""
 
     def __init__(self, name: str):
-        super().__init__(f"stopped by {'Ctrl-C' if name == 'SIGINT' else name}")
+        super().__init__(f"stopped by {describe(name)}")
         self.name = name
 
     @property
     def exit_code(self) -> int:
         return EXIT_CODES[self.name]
+
+
+def describe(name: str) -> str:
+    """How a user calls the signal ``name``: Ctrl-C for SIGINT."""
+    return "Ctrl-C" if name == "SIGINT" else name
 
 
 def _handle(signum, frame):
@@ -44,7 +49,7 @@ def _handle(signum, frame):
         sys.stderr.flush()
         os._exit(EXIT_CODES.get(name, 130))
     _requested.append(name)
-    what = "Ctrl-C" if name == "SIGINT" else name
+    what = describe(name)
     sys.stderr.write(f"\ncpgjax: {what}: stopping at the next safe point ({what} again: now)\n")
     sys.stderr.flush()
 

@@ -249,7 +249,7 @@ def _signal_after_training(report_of: Path | None) -> int:
     name = interrupts.requested()
     if not name:
         return 0
-    what = "Ctrl-C" if name == "SIGINT" else name
+    what = interrupts.describe(name)
     rest = f"; python -m cpgjax.report {report_of} writes the report" if report_of else ""
     print(f"\ncpgjax.run: {what} after training: the run's outputs are complete{rest}",
           file=sys.stderr, flush=True)  # fmt: skip

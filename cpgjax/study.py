@@ -40,7 +40,6 @@ from typing import Any
 
 from cpgjax import experiments, interrupts
 from cpgjax.experiments import SEEDS, THROUGHPUT, Study, StudyRun
-from cpgjax.experiments import study as get
 
 # -- planning: folders, what is finished, sizes ------------------------------------------
 
@@ -318,7 +317,7 @@ def _main(args: argparse.Namespace) -> int:
     from cpgjax import physics, runner
 
     _check(args)
-    study = get(args.study)
+    study = experiments.study(args.study)
     only = set(args.only.split(",")) if args.only else None
     unknown = sorted(only - {r.name for r in study.runs}) if only else []
     if unknown:
