@@ -101,6 +101,12 @@ def _parse_two_lists(stdout):
 
 
 def test_backends_agree_on_average_in_float32():
+    # In float32 MJX's returns differ from the C engine's (float64) by round-off carried
+    # through chaotic gaits, not by a gap: the scale is the C engine against itself with
+    # the start state nudged by float32's resolution (on CPU-2 an episode moves by up to
+    # 1.9 that way, and the mean of 24 by 0.2).  MJX must stay on that scale, and its mean
+    # must not be offset beyond three standard errors of its differences (a real gap, as
+    # a wrong friction frame, shows as an offset; test_backends_agree_in_float64 holds float64 to 1e-3).
     from cpgjax import cpg
 
     n, t = 24, 100
@@ -111,12 +117,14 @@ def test_backends_agree_on_average_in_float32():
     params = jax.vmap(lambda k: rbfn.init(k, cfg))(keys)
     acts = jax.vmap(lambda p, s: rbfn.actions(p, s, cfg))(params, sig)
     qp, qv = hc.reset_state(keys)
-    c = np.asarray(hc.episode_return(acts, qp, qv, backend="mujoco"))
-    m = np.asarray(jax.jit(lambda *x: hc.episode_return(*x, backend="mjx"))(acts, qp, qv))
-    ctrl = 0.1 * np.asarray(jnp.sum(acts**2, axis=(1, 2)))
-    dist_c, dist_m = (c + ctrl).mean(), (m + ctrl).mean()  # forward part only
-    assert abs(dist_m - dist_c) <= 0.05 * np.abs(c + ctrl).mean() + 0.5
-    assert abs(m.mean() - c.mean()) <= 0.03 * abs(c.mean())
+    c = np.asarray(hc.episode_return(acts, qp, qv, backend="mujoco"), np.float64)
+    nudged = qp * (1 + 1e-7) + 1e-7
+    c_nudged = np.asarray(hc.episode_return(acts, nudged, qv, backend="mujoco"), np.float64)
+    m = jax.jit(lambda *x: hc.episode_return(*x, backend="mjx"))(acts, qp, qv)
+    d, roundoff = np.asarray(m, np.float64) - c, c_nudged - c
+    assert np.all(np.isfinite(d))
+    assert np.abs(d).mean() <= 3 * np.abs(roundoff).mean() + 0.05
+    assert abs(d.mean()) <= 3 * d.std(ddof=1) / np.sqrt(n) + 1e-3
 
 
 def test_callable_under_jit_vmap_scan_with_one_batched_call(monkeypatch):
