@@ -116,6 +116,7 @@ def write_experiment(run: config_lib.RunConfig, name: str, folder: Path, results
         "backend": run.backend,
         "backend_reason": run.backend_reason,
         "device": jax.devices()[0].device_kind,
+        "versions": list(results[0].versions),  # each with the generation it made from
         "seeds": results[0].seeds,
         "generations": max(r.config.generations for r in results),
         "steps": first.steps,

@@ -57,6 +57,30 @@ class Record:
         return self.members[0].body
 
     @property
+    def versions(self) -> str:
+        """The versions that made the run, from its summary or newest checkpoint
+        (``mujoco 4.0.1 to generation 410, then mujoco 4.1.0``)."""
+        from cpgjax import checkpoints, versions
+
+        recs = (self.summary or {}).get("versions")
+        if recs is None and (self.folder / "checkpoints").is_dir():
+            for step in checkpoints.steps(self.folder / "checkpoints"):
+                try:
+                    recs = checkpoints.read_meta(self.folder / "checkpoints", step).get("versions")
+                except Exception:  # a damaged step (orbax raises many types): an older one
+                    continue
+                break
+        recs = [r for r in recs or [] if isinstance(r, dict)]
+        if not recs:
+            return "unrecorded"
+        first = recs[0].get("from_generation", 0)
+        out = [] if first == 0 else [f"unrecorded to generation {first}"]
+        for r in recs:
+            g = r.get("from_generation", 0)
+            out.append(("" if g == 0 else f"from {g}: ") + versions.short(r))
+        return "; ".join(out)
+
+    @property
     def protocol(self):
         return self.members[0].protocol
 
@@ -460,15 +484,15 @@ def write(
     lines += [
         "## Runs",
         "",
-        "| run | reading | seeds | generations | steps | backend | device |",
-        "|---|---|---|---|---|---|---|",
+        "| run | reading | seeds | generations | steps | backend | device | versions |",
+        "|---|---|---|---|---|---|---|---|",
     ]
     for r in records:
         s = next(iter(r.best.values()))
         m = r.members[0]
         done = f"{s.shape[1]} of {m.generations}"
         cells = [f"`{r.label}`", r.protocol.describe(), s.shape[0], done, m.steps, r.run.backend,
-                 (r.summary or {}).get("device", "—")]  # fmt: skip
+                 (r.summary or {}).get("device", "—"), r.versions]  # fmt: skip
         lines.append("| " + " | ".join(map(str, cells)) + " |")
     return io.write_text(markdown, "\n".join(lines) + "\n")
 

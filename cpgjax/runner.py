@@ -29,6 +29,7 @@ import jax
 import numpy as np
 
 from cpgjax import checkpoints, distributed, interrupts, physics
+from cpgjax import versions as versions_lib
 from cpgjax import trainer as trainer_lib
 from cpgjax.algorithms import registry
 from cpgjax.checkpoints import NoCheckpoint, RunError
@@ -60,6 +61,7 @@ class RunResult:
     env_steps: np.ndarray  # [G] cumulative episodes * steps per seed
     best_params: np.ndarray  # [S, D] final best parameters
     state: Any
+    versions: tuple = ()  # the version records that made it (:mod:`cpgjax.versions`)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -134,6 +136,7 @@ class _Track:
         self.wall = np.zeros((0,), np.float64)
         self.chunks = 0
         self.t0 = 0.0
+        self.versions: list[dict] = []  # records that made it, each with from_generation
 
     @property
     def done(self) -> int:
@@ -235,11 +238,17 @@ class _Program:
         """Resume every part that can be, then start the others together (one physics call
         for all their first populations)."""
         s = len(self.seeds)
+        untested = versions_lib.outside_tested()
+        if untested and distributed.is_main():
+            log.warning("outside the tested set (%s): %s", versions_lib.CONSTRAINTS.name,
+                        ", ".join(untested))  # fmt: skip
         for t in self.tracks:
             t.best = np.zeros((len(t.part.members), s, 0), np.float32)
             t.mean = np.zeros_like(t.best)
             if resume:
                 t.state = _resume(t, self.group(_indices(t)), self.seeds, self.block)
+            if t.state is None:
+                t.versions = versions_lib.history_after_resume([], 0, "")
         if on_ready is not None:
             on_ready()
         fresh = [t for t in self.tracks if t.state is None]
@@ -315,7 +324,8 @@ class _Program:
     def checkpoint(self, t: _Track) -> None:
         """Write the part's checkpoint (process 0), with its fingerprint and its meta."""
         fp = fingerprint_of(t.part.members, self.seeds)
-        meta = {**t.part.meta, "generation": int(t.done), "fingerprint": fp}
+        meta = {**t.part.meta, "generation": int(t.done), "fingerprint": fp,
+                "versions": t.versions}  # fmt: skip
         everything = distributed.gather(tuple(t.state))
         if distributed.is_main():
             hist = {"best": t.best, "mean": t.mean, "wall": t.wall}
@@ -328,7 +338,7 @@ class _Program:
         best_params = distributed.gather(self.group(_indices(t)).best(tuple(t.state)))
         out = [
             RunResult(m, self.seeds, t.best[j], t.mean[j], t.wall, self.env_steps(t, j),
-                      best_params[j], t.state[j])
+                      best_params[j], t.state[j], tuple(t.versions))
             for j, m in enumerate(t.part.members)
         ]  # fmt: skip
         self.results[t.index] = out
@@ -347,12 +357,15 @@ def _resume(t: _Track, own: trainer_lib.Group, seeds, block):
     fp = fingerprint_of(t.part.members, seeds)
     directory = t.part.checkpoint_dir
     try:
-        state, hist, _ = checkpoints.load(directory, abstract, fp, t.part.legacy_fingerprint)
+        state, hist, meta = checkpoints.load(directory, abstract, fp, t.part.legacy_fingerprint)
     except NoCheckpoint as e:
         if distributed.is_main():
             print(f"cpgjax: {e}; starting from generation 0", flush=True)
         return None
     t.best, t.mean, t.wall = hist["best"], hist["mean"], hist["wall"]
+    echo = print if distributed.is_main() else (lambda *a, **k: None)
+    recorded = [v for v in meta.get("versions") or [] if isinstance(v, dict)]
+    t.versions = versions_lib.history_after_resume(recorded, t.done, str(directory.parent), echo)
     if t.done > t.part.generations:
         raise RunError(
             f"checkpoint in {directory} is at generation {t.done}, past the requested "

@@ -2,7 +2,7 @@ import jax
 import numpy as np
 import pytest
 
-from cpgjax import checkpoints, experiments, runner, trainer
+from cpgjax import checkpoints, experiments, runner, trainer, versions
 from cpgjax.algorithms import ea, pibb
 from cpgjax.config import Execution
 
@@ -73,17 +73,34 @@ def test_learning_on_half_cheetah(alg):
     assert np.all(best[:, -5:].mean(axis=1) > best[:, :5].mean(axis=1) + 2.0)
 
 
-def test_resume_equals_uninterrupted(tmp_path):
+def test_resume_equals_uninterrupted(tmp_path, monkeypatch, capsys):
     c = cfg("ea", gens=7)
     ex = Execution(chunk=3)
     whole = runner.run(c, [0, 1], tmp_path / "a", execution=ex)
     with pytest.raises(runner.Interrupted):
         runner.run(c, [0, 1], tmp_path / "b", execution=ex, stop_after=4)
+    capsys.readouterr()
     resumed = runner.run(c, [0, 1], tmp_path / "b", execution=ex, resume=True)
     np.testing.assert_array_equal(whole.best, resumed.best)
     np.testing.assert_array_equal(whole.mean, resumed.mean)
     np.testing.assert_array_equal(whole.best_params, resumed.best_params)
     assert resumed.wall.shape == (7,) and np.all(np.diff(resumed.wall) >= 0)
+    # the same versions: one record, from generation 0, and nothing said about it
+    assert [v["from_generation"] for v in resumed.versions] == [0]
+    assert resumed.versions[0] == {**versions.record(), "from_generation": 0}
+    assert "other versions" not in capsys.readouterr().out
+    # resumed under another mujoco: one line, and a second record from where it resumed
+    with pytest.raises(runner.Interrupted):
+        runner.run(c, [0, 1], tmp_path / "c", execution=ex, stop_after=4)
+    real = versions.record()
+    monkeypatch.setattr(versions, "record", lambda: {**real, "mujoco": "9.9.9"})
+    again = runner.run(c, [0, 1], tmp_path / "c", execution=ex, resume=True)
+    said = capsys.readouterr().out
+    assert f"mujoco {real['mujoco']} -> 9.9.9" in said and "not a bit copy" in said
+    assert [(v["mujoco"], v["from_generation"]) for v in again.versions] == [
+        (real["mujoco"], 0), ("9.9.9", 4)]  # fmt: skip
+    meta = checkpoints.read_meta(tmp_path / "c", checkpoints.steps(tmp_path / "c")[0])
+    assert [v["from_generation"] for v in meta["versions"]] == [0, 4]
 
 
 def test_checkpoint_from_another_config_and_corruption(tmp_path):
