@@ -146,6 +146,16 @@ def error_text(got, want) -> str:
     return f"{np.median(rel):.1e} / {rel.max():.1e}"
 
 
+def repeat_text(a, b) -> str:
+    """Whether two calls on the same inputs gave the same numbers, bit for bit; else the
+    largest relative difference and how many results differ."""
+    a, b = np.asarray(a, np.float64), np.asarray(b, np.float64)
+    if np.array_equal(a, b, equal_nan=True):
+        return "yes"
+    rel = np.abs(a - b) / np.maximum(1.0, np.abs(a))
+    return f"no: {int(np.sum(a != b))} differ, up to {np.nanmax(rel):.1e}"
+
+
 def engines() -> dict:
     """Row label -> (backend family, factory of a timed call on (acts, qp, qv))."""
 
@@ -169,6 +179,9 @@ def engines() -> dict:
         "raw mjwarp, no early exit": ("warp", functools.partial(raw_mjwarp, conditional=False)),
         "warp": ("warp", jitted("warp", opts(warp=dict(graph="step")))),
         "warp, episode graph": ("warp", jitted("warp", opts(warp=dict(graph="episode")))),
+        "warp, deterministic contacts": (
+            "warp", jitted("warp", opts(warp=dict(deterministic="contacts")))),
+        "warp, deterministic all": ("warp", jitted("warp", opts(warp=dict(deterministic="all")))),
         "mjx": ("mjx", jitted("mjx", opts(mjx=dict(while_linesearch=True)))),
         "mjx, its own line search": ("mjx", jitted("mjx", opts(mjx=dict(while_linesearch=False)))),
     }
@@ -216,9 +229,9 @@ def main(argv=None) -> list[dict]:
     print(
         "| engine | batch | steps | compile s | run s | env steps/s | vs raw rollout "
         "| ms per env step of the batch | peak JAX device memory GB "
-        "| error vs C, median / max | C nudged 1e-7 vs C |"
+        "| error vs C, median / max | C nudged 1e-7 vs C | two calls equal |"
     )
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|")
     rows, failed = [], set()
     for batch in args.batch:
         raw_rate = None
@@ -253,11 +266,12 @@ def main(argv=None) -> list[dict]:
                 want = reference(name, acts, qp, qv)
                 error = error_text(call(), want)
                 chaos = error_text(reference(name, acts, qp, qv, 1e-7), want)
-            rows.append(dict(row, error=error, chaos=chaos))
+            same = repeat_text(call(), call())
+            rows.append(dict(row, error=error, chaos=chaos, same=same))
             print(
                 f"| {name} | {batch} | {steps} | {row['compile']:.1f} | "
                 f"{best:.3f} | {rate:,.0f} | {row['ratio']:.2f} | "
-                f"{1e3 * best / steps:.3f} | {peak_gb()} | {error} | {chaos} |",
+                f"{1e3 * best / steps:.3f} | {peak_gb()} | {error} | {chaos} | {same} |",
                 flush=True,
             )
     return rows

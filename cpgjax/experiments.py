@@ -181,7 +181,7 @@ class StudyRun:
     generations: int | None = None  # None: the experiment's
     question: str = ""  # what it decides
 
-    def members(self, backend: str, *, generations=None, steps=None) -> tuple:
+    def members(self, backend: str, *, generations=None, steps=None, engine=None) -> tuple:
         exp = get(self.experiment)
         own = dict(self.settings)
         return tuple(
@@ -192,6 +192,7 @@ class StudyRun:
                 generations=generations or self.generations,
                 steps=steps,
                 backend=backend,
+                engine=engine,
             )
             for s in self.strategies
         )

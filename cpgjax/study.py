@@ -68,6 +68,17 @@ class Planned:
         return total
 
 
+WARP_DETERMINISTIC = "none"
+"""MuJoCo Warp's determinism for a study's runs on ``warp`` unless asked otherwise."""
+
+
+def _engine_options(warp_deterministic):
+    from cpgjax import physics
+
+    d = warp_deterministic or WARP_DETERMINISTIC
+    return physics.EngineOptions(warp=physics.WarpOptions(deterministic=d))
+
+
 def scale_name(study: str, seeds: int, generations, steps, seed: int) -> str:
     """The study's folder name: its own, or with the scale of a scaled-down call."""
     parts = [f"{seeds}seeds"] if seeds != SEEDS else []
@@ -79,9 +90,10 @@ def scale_name(study: str, seeds: int, generations, steps, seed: int) -> str:
 
 def plan(
     study: Study, out: Path, backend: str, reason: str, *, seeds: int = SEEDS, seed: int = 0,
-    generations=None, steps=None, only=None, body=None, auto=True,
+    generations=None, steps=None, only=None, body=None, auto=True, warp_deterministic=None,
 ) -> list[Planned]:  # fmt: skip
-    """Every selected run of ``study`` with its folder and how far it is."""
+    """Every selected run of ``study`` with its folder and how far it is (``warp_deterministic``:
+    MuJoCo Warp's determinism, default :data:`WARP_DETERMINISTIC`)."""
     from cpgjax import config as config_lib
     from cpgjax import folders
 
@@ -96,7 +108,8 @@ def plan(
         engine, why = backend, reason
         if auto:  # a body the GPU engine cannot simulate: the C engine, in its own folder
             engine, why = physics.fallback(morphologies.get(r.body()), backend, reason)
-        members = r.members(engine, generations=generations, steps=steps)
+        members = r.members(engine, generations=generations, steps=steps,
+                            engine=_engine_options(warp_deterministic))  # fmt: skip
         cfg = config_lib.RunConfig(
             name=r.name, members=members, seed=seed, seeds=seeds, backend_reason=why,
             execution=config_lib.Execution(window=20),
@@ -263,6 +276,12 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--checkpoint-every", type=int, default=None, help="chunks between checkpoints (default: 5)"
     )
+    p.add_argument(
+        "--warp-deterministic", choices=physics.WARP_DETERMINISM, default=None,
+        help="warp only: MuJoCo Warp's deterministic execution on a GPU (default: "
+        f"{WARP_DETERMINISTIC}, so that a study sliced over calls or machines equals one "
+        "uninterrupted run on the same GPU model)",
+    )  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")
     return p
 
@@ -327,7 +346,7 @@ def _main(args: argparse.Namespace) -> int:
     planned = plan(
         study, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
         generations=args.generations, steps=args.steps, only=only, body=args.body,
-        auto=args.backend == "auto",
+        auto=args.backend == "auto", warp_deterministic=args.warp_deterministic,
     )  # fmt: skip
     if not planned:
         raise ValueError(f"--body {args.body}: {study.name} has no run of that body")

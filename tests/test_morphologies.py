@@ -80,28 +80,37 @@ def test_gpu_engines_equal_gymnasium_in_float32(reference, backend):
         )
     if backend == "warp":
         pytest.importorskip("warp")
-    if morph.name == "ant":  # refused: test_gpu_engines_refuse_ant
-        pytest.skip("MJX and MJWarp refuse Ant (docs/morphologies.md)")
+    if physics.gpu_engine_gaps(morph.model(), backend):  # refused: test_gpu_engines_on_ant
+        pytest.skip(f"{backend} refuses {morph.name} (docs/morphologies.md)")
     ret, terms = physics.episode_outcome(acts, qp, qv, morph=morph, backend=backend)
-    np.testing.assert_allclose(np.asarray(ret), gym_ret, rtol=2e-5, atol=1e-4)
+    # Ant's second episode amplifies round-off: the C engine itself moves by up to 23 %
+    # when its start state is nudged by float32's resolution; the others follow to 2e-5
+    chaos = np.max([np.abs(np.asarray(physics.episode_outcome(
+        acts, qp * (1 + e), qv, morph=morph, backend="mujoco")[0]) - gym_ret)
+        for e in (1e-7, -1e-7)], axis=0)  # fmt: skip
+    np.testing.assert_array_less(np.abs(np.asarray(ret) - gym_ret),
+                                 2e-5 * np.abs(gym_ret) + 1e-4 + 2 * chaos)  # fmt: skip
+    assert np.sum(chaos < 1e-4 * np.maximum(1, np.abs(gym_ret))) >= 2  # most are not chaotic
     np.testing.assert_array_equal(np.asarray(terms.steps), gym_steps)
 
 
-@pytest.mark.parametrize("backend", ["mjx", "warp"])
-def test_gpu_engines_refuse_ant(backend):
-    # MJX and MJWarp integrate Ant's free joint with plain RK4 and orient steep capsules'
-    # friction pyramids otherwise than MuJoCo C: a one-line refusal before any compilation
-    if backend == "warp":
-        pytest.importorskip("warp")
+def test_gpu_engines_on_ant():
+    # mujoco-mjx 4.1 integrates RK4 with MuJoCo C's Munthe-Kaas correction in both engines,
+    # and MJWarp orients a capsule's friction pyramid as MuJoCo C does; MJX does not yet:
+    # it refuses Ant in one line, before any compilation
     morph = morphologies.ANT
     acts, qp, qv = np.zeros((1, 2, 8), np.float32), *physics.reset_state(jax.random.key(0), morph)
     with pytest.raises(ValueError) as e:
-        physics.episode_outcome(acts, qp[None], qv[None], morph=morph, backend=backend)
+        physics.episode_outcome(acts, qp[None], qv[None], morph=morph, backend="mjx")
     msg = str(e.value)
-    assert "\n" not in msg and msg.startswith(f"backend {backend!r} cannot simulate ant")
-    assert "RK4 on the free joint 'root'" in msg and "Munthe-Kaas" in msg
+    assert "\n" not in msg and msg.startswith("backend 'mjx' cannot simulate ant")
     assert "pyramidal friction cones on 12 capsule-plane pair(s)" in msg
+    assert "RK4" not in msg
     assert msg.endswith("use backend 'mujoco' (docs/morphologies.md)")
+    assert physics.gpu_engine_gaps(morph.model(), "warp") == []
+    old = [g.split(" (")[0] for g in physics.gpu_engine_gaps(morph.model(), "warp", (3, 17))]
+    assert old == ["RK4 on the free joint 'root'",
+                   "pyramidal friction cones on 12 capsule-plane pair(s) such as 'floor'/'aux_1_geom'"]  # noqa: E501  # fmt: skip
 
 
 def _capsule_over_plane(joints="<freejoint/>", fromto="0 0 0 0.2 0.2 -0.5", opt='integrator="RK4"'):
@@ -113,9 +122,9 @@ def _capsule_over_plane(joints="<freejoint/>", fromto="0 0 0 0.2 0.2 -0.5", opt=
 
 
 def test_gpu_engine_gaps_name_only_what_differs():
-    def gaps(*args, **kwargs):
+    def gaps(*args, release=(3, 17), **kwargs):  # both gaps, as mujoco-mjx 3.17 had them
         m = _capsule_over_plane(*args, **kwargs)
-        return [g.split(" (")[0] for g in physics.gpu_engine_gaps(m, "mjx")]
+        return [g.split(" (")[0] for g in physics.gpu_engine_gaps(m, "mjx", release)]
 
     rk4 = "RK4 on the free joint '#0'"
     cones = "pyramidal friction cones on 1 capsule-plane pair(s) such as '#0'/'#1'"
@@ -128,6 +137,7 @@ def test_gpu_engine_gaps_name_only_what_differs():
     planar = '<joint type="slide" axis="1 0 0"/><joint type="hinge" axis="0 1 0"/>'
     assert gaps(planar, along_x) == []
     assert gaps(planar) == [cones]  # leaning out of it
+    assert gaps(release=(4, 1)) == [cones]  # RK4 as MuJoCo C from mujoco-mjx 4.1
     for morph in (morphologies.HALF_CHEETAH, morphologies.WALKER2D):
         assert physics.gpu_engine_gaps(morph.model(), "warp") == []
 

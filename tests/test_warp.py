@@ -46,6 +46,21 @@ def test_warp_matches_the_c_engine_over_100_steps():
     # a second call reuses the captured episodes and computes the same numbers
     again = np.asarray(jax.jit(lambda *x: hc.episode_return(*x, backend="warp"))(acts, qp, qv))
     np.testing.assert_array_equal(w, again)
+    # deterministic execution (a GPU's option) computes the same numbers on a CPU
+    det = physics.EngineOptions(warp=physics.WarpOptions(deterministic="all"))
+    f = jax.jit(lambda *x: hc.episode_return(*x, backend="warp", options=det))
+    np.testing.assert_array_equal(w, np.asarray(f(acts, qp, qv)))
+
+
+def test_determinism_is_part_of_a_warp_runs_fingerprint_only():
+    from cpgjax import config
+
+    det = physics.EngineOptions(warp=physics.WarpOptions(deterministic="all"))
+    for backend, differs in (("warp", True), ("mujoco", False)):
+        a, b = (experiments.config("nominal", "ea", backend=backend, engine=e)
+                for e in (physics.EngineOptions(), det))  # fmt: skip
+        assert (config.numbers(a) != config.numbers(b)) is differs
+    assert pw.determinism_bits("all") == 7 and pw.determinism_bits("none") == 0
 
 
 def test_warp_under_vmap_is_one_batch():

@@ -46,6 +46,8 @@ from cpgjax.fields import Checked, setting
 log = logging.getLogger(__name__)
 
 WARP_GRAPHS = ("step", "episode", "none")
+WARP_DETERMINISM = ("none", "contacts", "constraint", "atomics", "all")
+"""MuJoCo Warp's determinism bits (``opt.deterministic``): none, one of them, or all."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,7 +78,8 @@ class MJXOptions(Checked):
 
 @dataclasses.dataclass(frozen=True)
 class WarpOptions(Checked):
-    """How ``warp`` launches the episodes on a CUDA device (no effect on a CPU or on results)."""
+    """How ``warp`` launches the episodes on a CUDA device, and whether it runs them
+    deterministically (neither changes the numbers on a CPU)."""
 
     graph: str = setting(
         "step",
@@ -84,6 +87,13 @@ class WarpOptions(Checked):
         "results are the same",
         choices=WARP_GRAPHS,
         numbers=False,
+    )
+    deterministic: str = setting(
+        "none",
+        "warp only: MuJoCo Warp's deterministic execution on a GPU (contacts: stable contact "
+        "order; constraint: canonical constraint rows; atomics: order-invariant sums; all), "
+        "so that two identical runs are identical; slower; on a CPU the same numbers either way",
+        choices=WARP_DETERMINISM,
     )
 
 

@@ -16,11 +16,37 @@ import numpy as np
 _GPU_ENGINE_NAMES = {"mjx": "MJX", "warp": "MJWarp"}
 
 
-def gpu_engine_gaps(m: mujoco.MjModel, backend: str) -> list[str]:
-    """What of model ``m`` the GPU engine ``backend`` (``mjx``, ``warp``) computes otherwise
-    than this MuJoCo C, one phrase each (docs/morphologies.md has the evidence).
+FIXED_IN = {
+    "rk4": {"mjx": (4, 1), "warp": (4, 1)},
+    "capsule_frame": {"mjx": None, "warp": (4, 1)},
+}
+"""The mujoco-mjx release (major, minor) whose MJX or vendored MJWarp computes each feature
+as MuJoCo C does (None: not yet), read from their sources: 4.1's ``rungekutta4`` adds the
+RKMK correction in both, and MJWarp 4.1's ``plane_capsule`` takes the capsule's axis as
+the frame's hint as ``mju_makeFrame`` does, while MJX 4.1's still falls back to world y."""
 
-    Both engines come with mujoco-mjx (3.17: MJX and its vendored MJWarp), and both
+
+def _mjx_release() -> tuple[int, int]:
+    import importlib.metadata
+
+    try:
+        v = importlib.metadata.version("mujoco-mjx")
+    except importlib.metadata.PackageNotFoundError:
+        return (0, 0)
+    return tuple(int(x) for x in (v.split(".") + ["0"])[:2] if x.isdigit())  # type: ignore
+
+
+def _has_gap(feature: str, backend: str, release: tuple[int, int] | None = None) -> bool:
+    fixed = FIXED_IN[feature][backend]
+    return fixed is None or (release or _mjx_release()) < fixed
+
+
+def gpu_engine_gaps(m: mujoco.MjModel, backend: str, release=None) -> list[str]:
+    """What of model ``m`` the GPU engine ``backend`` (``mjx``, ``warp``) of this mujoco-mjx
+    (``release``: another's, ``(major, minor)``) computes otherwise than this MuJoCo C, one
+    phrase each (docs/morphologies.md has the evidence).
+
+    Before mujoco-mjx 4.1 (MJX and its vendored MJWarp), and in MJX 4.1 for the second:
 
     - integrate a free or ball joint's orientation with plain RK4, where MuJoCo C >= 4.0
       adds the Runge-Kutta-Munthe-Kaas correction to the stages' angular velocities;
@@ -35,7 +61,8 @@ def gpu_engine_gaps(m: mujoco.MjModel, backend: str) -> list[str]:
     quat = {int(mujoco.mjtJoint.mjJNT_FREE): "free", int(mujoco.mjtJoint.mjJNT_BALL): "ball"}
     joints = [j for j in range(m.njnt) if int(m.jnt_type[j]) in quat]
     c_version = tuple(int(x) for x in mujoco.__version__.split(".")[:2])
-    if m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4 and joints and c_version >= (4, 0):
+    rk4 = m.opt.integrator == mujoco.mjtIntegrator.mjINT_RK4
+    if rk4 and joints and c_version >= (4, 0) and _has_gap("rk4", backend, release):
         j = joints[0]
         kind, joint = quat[int(m.jnt_type[j])], _name(m, mujoco.mjtObj.mjOBJ_JOINT, j)
         gaps.append(
@@ -43,7 +70,7 @@ def gpu_engine_gaps(m: mujoco.MjModel, backend: str) -> list[str]:
             f"(MuJoCo C {mujoco.__version__} adds the Runge-Kutta-Munthe-Kaas correction to its "
             f"orientation, {name} does not)"
         )
-    if m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL:
+    if m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and _has_gap("capsule_frame", backend, release):
         d = mujoco.MjData(m)
         mujoco.mj_kinematics(m, d)
         pairs = [(p, c) for p, c, dim in _capsule_plane_pairs(m) if dim >= 3]

@@ -41,7 +41,7 @@ with contextlib.redirect_stdout(io.StringIO()):  # mjx prints when the optional 
 
 log = logging.getLogger(__name__)
 
-LINESEARCH_TESTED = ("3.17.0",)
+LINESEARCH_TESTED = ("3.17.0", "4.1.0")
 """mujoco-mjx versions whose line search the ``while_loop`` swap was checked against."""
 
 

@@ -306,13 +306,15 @@ def finish_terms(
 class Episodes:
     """MJWarp model, data and buffers for ``nworld`` episodes of ``steps`` env steps."""
 
-    def __init__(self, morph: Morphology, nworld: int, steps: int, device, graph: str):
+    def __init__(self, morph: Morphology, nworld: int, steps: int, device, graph: str,
+                 deterministic: str = "none"):  # fmt: skip
         self.morph, self.nworld, self.steps, self.device = morph, nworld, steps, device
         self.graph_kind = graph if device.is_cuda else "none"
         m = morph.model()
         ncon, njmax = buffer_sizes(m)
         with wp.ScopedDevice(device), contextlib.redirect_stdout(io.StringIO()):
             self.model = mjw.put_model(m)
+            self.model.opt.deterministic = determinism_bits(deterministic)
             self.data = mjw.make_data(m, nworld=nworld, naconmax=ncon * nworld, njmax=njmax)
             self.actions = wp.zeros((nworld, steps, m.nu), dtype=wp.float32)
             self.qpos0 = wp.zeros((nworld, m.nq), dtype=wp.float32)
@@ -469,20 +471,28 @@ CACHE_SIZE = 8
 """Batch shapes whose MJWarp data stay allocated (a training run uses two or three)."""
 
 
-def episodes(morph: Morphology, nworld: int, steps: int, device, graph: str) -> Episodes:
+def determinism_bits(name: str) -> int:
+    """MuJoCo Warp's ``opt.deterministic`` bitmask for a :data:`WARP_DETERMINISM` name."""
+    t = mjw.DeterminismType
+    return int({"none": t.NONE, "contacts": t.CONTACTS, "constraint": t.CONSTRAINT,
+                "atomics": t.ATOMICS, "all": t.ALL}[name])  # fmt: skip
+
+
+def episodes(morph: Morphology, nworld: int, steps: int, device, graph: str,
+             deterministic: str = "none") -> Episodes:  # fmt: skip
     """The cached :class:`Episodes` of this shape on this device (created on first use)."""
-    key = (morph, nworld, steps, str(device), graph)
+    key = (morph, nworld, steps, str(device), graph, deterministic)
     with _LOCK:
         if key not in _EPISODES:
             while len(_EPISODES) >= CACHE_SIZE:  # the oldest shape gives its memory back
                 old = _EPISODES.pop(next(iter(_EPISODES)))
                 wp.synchronize_device(old.device)  # after the work queued on it is done
-            _EPISODES[key] = Episodes(morph, nworld, steps, device, graph)
+            _EPISODES[key] = Episodes(morph, nworld, steps, device, graph, deterministic)
         return _EPISODES[key]
 
 
 @functools.cache
-def _callable(morph: Morphology, graph: str):
+def _callable(morph: Morphology, graph: str, deterministic: str):
     refuse_gpu_gaps(morph, "warp")  # before any MJWarp data exist (Ant: docs/morphologies.md)
 
     def simulate(
@@ -494,7 +504,8 @@ def _callable(morph: Morphology, graph: str):
         flags: wp.array(dtype=wp.int32),
     ):
         n, t = actions.shape[0], actions.shape[1]
-        episodes(morph, n, t, wp.get_device(), graph).run(actions, qpos0, qvel0, x, sums, flags)
+        run = episodes(morph, n, t, wp.get_device(), graph, deterministic).run
+        run(actions, qpos0, qvel0, x, sums, flags)
 
     return wp.jax_callable(
         simulate,
@@ -520,7 +531,7 @@ def _warn_overflow(flags) -> None:
 
 
 def _call(actions, qpos0, qvel0, morph: Morphology, options: WarpOptions):
-    call = _callable(morph, options.graph)
+    call = _callable(morph, options.graph, options.deterministic)
     f32 = jnp.float32
     n = actions.shape[:1]
     x, sums, flags = call(

@@ -1,0 +1,45 @@
+#!/usr/bin/env bash
+# One slice (one device call, at most ~9 minutes) of the campaign on a GPU host, used whole:
+# the C engine trains CPU_STUDY (ONLY: its runs) on cores 4.., and the GPU either measures
+# (PHASE=measure: warp's determinism cost and the ISA check of the pinned tests) or trains
+# GPU_STUDY on MuJoCo Warp (PHASE=train) on cores 0-3.
+#   bash benchmarks/gpu_campaign.sh PHASE OUTDIR
+# Studies live in /tmp/host_results on the host while it stays warm (copied from the tree's
+# results/ the first time); every call copies them to OUTDIR/results: put that back under
+# results/ and commit it after every call.  MIN: each program's budget in minutes.
+set -u
+phase=$1; out=${2:-/tmp/out}; mkdir -p "$out"
+export PYTHONUNBUFFERED=1 PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=egl
+cores=$(nproc); hr=/tmp/host_results; min=${MIN:-8}
+[ -d "$hr" ] || cp -r results "$hr"
+python3 -m cpgjax.versions > "$out/versions.txt" 2>&1
+s=$(date +%s)
+CPGJAX_THREADS=$((cores - 4)) taskset -c 4-$((cores - 1)) python3 -m cpgjax.study \
+  "${CPU_STUDY:-paper}" ${ONLY:+--only "$ONLY"} --backend mujoco --out "$hr" \
+  --budget-minutes "$min" --checkpoint-every 1 --quiet > "$out/cpu_study.log" 2>&1 &
+cpu=$!
+gpu() { taskset -c 0-3 "$@"; }
+case $phase in
+  measure)
+    # the pinned-number tests on this host's CPU: its own ISA, then capped at AVX2 as the tests do
+    (JAX_PLATFORMS=cpu CPGJAX_THREADS=1 taskset -c 0 python3 -c "from cpgjax import versions; print('host ISA', versions.cpu_isa())"
+     for flags in "--xla_cpu_max_isa=AVX2" ""; do
+       echo "XLA_FLAGS=$flags"
+       JAX_PLATFORMS=cpu CPGJAX_THREADS=1 XLA_FLAGS="$flags" taskset -c 0 timeout 300 python3 -m pytest -q -p no:cacheprovider \
+         -o addopts="" "tests/test_config.py::test_a_first_format_run_resumes_to_its_own_numbers" 2>&1 | grep -E "index|passed|failed" | head -3
+     done) > "$out/isa_check.txt" 2>&1 &
+    isa=$!
+    (cd benchmarks && gpu timeout $((min * 60)) python3 physics_throughput.py \
+      --engines warp "warp, deterministic contacts" "warp, deterministic all" \
+      --batch 1200 16384 --steps 100 --repeats 2 --error-max-batch 0) 2>&1 | grep -v "^Module" > "$out/determinism_cost.txt"
+    wait "$isa" ;;
+  train)
+    gpu python3 -m cpgjax.study "${GPU_STUDY:-strategies}" ${GPU_ONLY:+--only "$GPU_ONLY"} \
+      --backend warp ${WARP_ARGS:-} --out "$hr" --budget-minutes "$min" --checkpoint-every 1 \
+      --quiet > "$out/gpu_study.log" 2>&1
+    echo "gpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/gpu_study.log" ;;
+  *) echo "phase: one of measure, train" >&2; exit 2 ;;
+esac
+wait "$cpu"
+echo "cpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/cpu_study.log"
+mkdir -p "$out/results" && cp -r "$hr"/. "$out/results/"
