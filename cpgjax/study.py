@@ -51,8 +51,9 @@ class Planned:
     run: StudyRun
     config: Any  # its cpgjax.config.RunConfig
     folder: Path
-    status: str  # "new", "unfinished at N", "finished"
+    status: str  # "new", "unfinished at N", "finished", "same as FOLDER"
     done: int = 0
+    study: str = ""
 
     @property
     def env_steps(self) -> int:
@@ -133,7 +134,7 @@ def plan(
             done = _generations_done(folder)
             finished = (folder / "summary.json").exists() and done >= members[0].generations
             status = "finished" if finished else (f"unfinished at {done}" if done else "new")
-        planned.append(Planned(r, cfg, folder, status, done))
+        planned.append(Planned(r, cfg, folder, status, done, study.name))
     return planned
 
 
@@ -147,6 +148,44 @@ def _generations_done(folder: Path) -> int:
         cols = io.read_csv(folder / "metrics.csv", dict.fromkeys(outputs.METRICS_COLUMNS, str))
         return max((int(g) for g in cols["generation"]), default=0)
     return 0
+
+
+CAMPAIGN = ("paper", "strategies", "bodies", "readings", "noise")
+"""The studies of ``python -m cpgjax.study all``, in the order compute goes to them."""
+
+
+def study_names(arg: str) -> list[str]:
+    """The studies a call names: one, a comma-separated list, or ``all`` (:data:`CAMPAIGN`,
+    in that order); ValueError naming an unknown one."""
+    found = experiments.studies()
+    names = list(CAMPAIGN) + [n for n in found if n not in CAMPAIGN] if arg == "all" else [
+        n.strip() for n in arg.split(",") if n.strip()
+    ]  # fmt: skip
+    for n in names:
+        if n not in found:
+            raise ValueError(f"unknown study {n!r}; allowed: all, {', '.join(found)}")
+    return list(dict.fromkeys(names))
+
+
+def share_identical(planned: list[Planned]) -> list[Planned]:
+    """Runs of several studies that are the same configuration and length (the paper
+    study's alternating_noisy is the noise study's paper reading) are trained once: the one
+    furthest along (the earlier study on a tie) trains, the others say ``same as FOLDER``."""
+    from cpgjax import config as config_lib
+
+    by_digest: dict[tuple, list[Planned]] = {}
+    for p in planned:  # the fingerprint leaves generations out (a run may grow): same length too
+        key = config_lib.fingerprint(p.config)["digest"], p.config.members[0].generations
+        by_digest.setdefault(key, []).append(p)
+    for group in by_digest.values():
+        if len(group) < 2:
+            continue
+        rank = {"finished": 2}
+        keep = max(group, key=lambda p: (rank.get(p.status, 0), p.done, -group.index(p)))
+        for p in group:
+            if p is not keep and p.status != "finished":
+                p.status = f"same as {keep.folder}"
+    return planned
 
 
 def measured_rate(out: Path, backend: str) -> float | None:
@@ -181,14 +220,14 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
     from cpgjax import config as config_lib
     from cpgjax import io, outputs, progress, runner
 
-    todo = [p for p in planned if p.status != "finished"]
+    todo = [p for p in planned if p.status != "finished" and not p.status.startswith("same as")]
     deadline = None if budget_minutes is None else time.monotonic() + 60 * budget_minutes
     finished = 0
     programs: dict[tuple, list[Planned]] = {}
     for p in todo:
         m = p.config.members[0]
-        programs.setdefault((m.body, m.steps), []).append(p)
-    for (body, steps), group in programs.items():
+        programs.setdefault((m.body, m.steps, m.backend), []).append(p)
+    for (body, steps, _), group in programs.items():
         interrupts.check()
         if deadline is not None and time.monotonic() > deadline:
             raise runner.Interrupted("the budget is spent; continue with the same command")
@@ -251,7 +290,11 @@ def _parser() -> argparse.ArgumentParser:
     from cpgjax import physics
 
     p = argparse.ArgumentParser(prog="python -m cpgjax.study", description=__doc__.split("\n\n")[0])
-    p.add_argument("study", help=f"one of: {', '.join(experiments.studies())}")
+    p.add_argument(
+        "study",
+        help=f"one of: {', '.join(experiments.studies())}; a comma-separated list; or all "
+        f"(the campaign: {', '.join(CAMPAIGN)}, in that order, identical runs trained once)",
+    )
     p.add_argument(
         "--list", action="store_true", help="print the runs, their size and time; train nothing"
     )
@@ -306,18 +349,26 @@ def _check(args) -> None:
         )
 
 
-def list_runs(planned: list[Planned], rate: float, measured: bool, echo=print) -> None:
-    """The table of ``--list``."""
-    how = "measured here" if measured else "assumed (nothing measured in this folder yet)"
-    echo(f"{'run':28} {'status':18} {'env steps left':>15} {'time here':>10}")
-    total = 0
+def list_runs(planned: list[Planned], rates: dict[str, tuple[float, bool]], echo=print) -> None:
+    """The table of ``--list``: every run with its study, engine, status and size, then the
+    env steps and projected time per engine (``rates``: engine -> (env steps/s, measured))."""
+    echo(f"{'study':11} {'run':28} {'engine':7} {'status':26} {'env steps left':>15} "
+         f"{'time here':>10}")  # fmt: skip
+    per: dict[str, int] = {}
     for p in planned:
-        n = 0 if p.status == "finished" else p.env_steps
-        total += n
-        echo(f"{p.run.name:28} {p.status:18} {n:15,} {_hours(n / rate):>10}")
-    echo(f"{'all':28} {'':18} {total:15,} {_hours(total / rate):>10}")
-    echo(f"(at {rate:,.0f} env steps/s, {how}; runs of one body train together, so on a GPU "
-         "the wall time is about the longest run's)")  # fmt: skip
+        n = 0 if p.status == "finished" or p.status.startswith("same as") else p.env_steps
+        engine = p.config.backend
+        per[engine] = per.get(engine, 0) + n
+        status = p.status if len(p.status) <= 26 else p.status[:23] + "..."
+        echo(f"{p.study:11} {p.run.name:28} {engine:7} {status:26} {n:15,} "
+             f"{_hours(n / rates[engine][0]):>10}")  # fmt: skip
+    for engine, n in per.items():
+        rate, measured = rates[engine]
+        how = "measured here" if measured else "assumed (nothing measured in this folder yet)"
+        echo(f"{'all':11} {'':28} {engine:7} {'':26} {n:15,} {_hours(n / rate):>10}"
+             f"   at {rate:,.0f} env steps/s, {how}")  # fmt: skip
+    echo("(the runs of one body and episode length train together, across studies; on a GPU "
+         "the wall time is about the longest run's)")
 
 
 def _hours(seconds: float) -> str:
@@ -336,23 +387,31 @@ def _main(args: argparse.Namespace) -> int:
     from cpgjax import physics, runner
 
     _check(args)
-    study = experiments.study(args.study)
+    names = study_names(args.study)
+    studies = [experiments.study(n) for n in names]
     only = set(args.only.split(",")) if args.only else None
-    unknown = sorted(only - {r.name for r in study.runs}) if only else []
+    runs = {r.name for st in studies for r in st.runs}
+    unknown = sorted(only - runs) if only else []
     if unknown:
-        names = ", ".join(r.name for r in study.runs)
-        raise ValueError(f"--only: {study.name} has no run {unknown[0]!r}; allowed: {names}")
+        raise ValueError(f"--only: {args.study} has no run {unknown[0]!r}; allowed: "
+                         f"{', '.join(sorted(runs))}")  # fmt: skip
     backend, reason = physics.resolve(args.backend)
-    planned = plan(
-        study, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
-        generations=args.generations, steps=args.steps, only=only, body=args.body,
-        auto=args.backend == "auto", warp_deterministic=args.warp_deterministic,
-    )  # fmt: skip
+    planned = []
+    for st in studies:
+        planned += plan(
+            st, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
+            generations=args.generations, steps=args.steps, only=only, body=args.body,
+            auto=args.backend == "auto", warp_deterministic=args.warp_deterministic,
+        )  # fmt: skip
+    planned = share_identical(planned)
     if not planned:
-        raise ValueError(f"--body {args.body}: {study.name} has no run of that body")
+        raise ValueError(f"--body {args.body}: {args.study} has no run of that body")
     if args.list:
-        rate = measured_rate(args.out, backend)
-        list_runs(planned, rate or THROUGHPUT[backend], rate is not None)
+        rates = {}
+        for engine in {p.config.backend for p in planned}:
+            rate = measured_rate(args.out, engine)
+            rates[engine] = (rate or THROUGHPUT[engine], rate is not None)
+        list_runs(planned, rates)
         return 0
     try:
         n = train(planned, budget_minutes=args.budget_minutes, quiet=args.quiet,
@@ -363,7 +422,7 @@ def _main(args: argparse.Namespace) -> int:
         print(f"\ncpgjax.study: {e}; run the same command to continue", file=sys.stderr)
         return interrupts.EXIT_CODES[e.signal] if e.signal else 3
     done = sum(p.status == "finished" for p in planned)
-    print(f"cpgjax.study: {study.name}: {n} run(s) finished now; {done} of {len(planned)} finished")
+    print(f"cpgjax.study: {args.study}: {n} run(s) finished now; {done} of {len(planned)} finished")
     return 0
 
 

@@ -82,7 +82,8 @@ def test_study_list_and_refusals(tmp_path, capsys):
     assert "150,100,000" in text and "all" in text  # EA 10.01 M + PI^BB 5 M env steps x 10 seeds
     assert len(experiments.study("noise").runs) == 3 + len(Protocol.__dataclass_fields__)
     for args, words in (
-        (["walk"], "unknown study 'walk'; allowed: paper, noise"),
+        (["walk"], "unknown study 'walk'; allowed: all, paper, noise"),
+        (["paper,walk", "--list"], "unknown study 'walk'"),
         (["noise", "--only", "nope"], "noise has no run 'nope'"),
         (["noise", "--seeds", "0"], "--seeds=0 is out of range; allowed: 1..1,000,000"),
         (["bodies", "--body", "dog", "--list"], "has no run of that body"),
@@ -90,6 +91,26 @@ def test_study_list_and_refusals(tmp_path, capsys):
         assert study.main([*args, "--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip()
         assert words in err and len(err.splitlines()) == 1, err
+
+
+def test_the_campaign_trains_identical_runs_once(tmp_path, capsys):
+    assert study.study_names("all") == ["paper", "strategies", "bodies", "readings", "noise"]
+    assert study.study_names("noise,paper,noise") == ["noise", "paper"]
+    assert study.main(["all", "--list", "--backend", "mujoco", "--out", str(tmp_path)]) == 0
+    rows = {tuple(line.split()[:2]): line for line in capsys.readouterr().out.splitlines()}
+    # the paper's alternating_noisy is the noise study's paper reading: the earlier study's
+    # folder trains it; the readings' 1000-generation nominal is longer than the paper's
+    assert "new" in rows[("paper", "alternating_noisy")]
+    assert "same as" in rows[("noise", "paper")] and rows[("noise", "paper")].split()[-3] == "0"
+    assert "300,100,000" in rows[("readings", "nominal_1000")]
+    totals = [line for key, line in rows.items() if key[0] == "all"]
+    assert len(totals) == 1 and "mujoco" in totals[0]
+    # a finished run elsewhere is what the duplicate points at
+    planned = [p for name in ("paper", "noise") for p in study.plan(
+        experiments.study(name), tmp_path, "mujoco", "test", only={"alternating_noisy", "paper"})]
+    planned[1].status = "finished"
+    study.share_identical(planned)
+    assert planned[0].status == f"same as {planned[1].folder}"
 
 
 @pytest.mark.parametrize("name", ["paper", "noise", "readings", "strategies", "bodies"])

@@ -314,7 +314,8 @@ class Episodes:
         ncon, njmax = buffer_sizes(m)
         with wp.ScopedDevice(device), contextlib.redirect_stdout(io.StringIO()):
             self.model = mjw.put_model(m)
-            self.model.opt.deterministic = determinism_bits(deterministic)
+            if deterministic != "none":
+                self.model.opt.deterministic = determinism_bits(deterministic)
             self.data = mjw.make_data(m, nworld=nworld, naconmax=ncon * nworld, njmax=njmax)
             self.actions = wp.zeros((nworld, steps, m.nu), dtype=wp.float32)
             self.qpos0 = wp.zeros((nworld, m.nq), dtype=wp.float32)
@@ -472,8 +473,16 @@ CACHE_SIZE = 8
 
 
 def determinism_bits(name: str) -> int:
-    """MuJoCo Warp's ``opt.deterministic`` bitmask for a :data:`WARP_DETERMINISM` name."""
-    t = mjw.DeterminismType
+    """MuJoCo Warp's ``opt.deterministic`` bitmask for a :data:`WARP_DETERMINISM` name
+    (ValueError where this MuJoCo Warp has none: mujoco-mjx before 4.1)."""
+    t = getattr(mjw, "DeterminismType", None)
+    if t is None:
+        if name == "none":
+            return 0
+        raise ValueError(
+            f"warp deterministic={name!r} needs MuJoCo Warp's deterministic execution "
+            "(mujoco-mjx >= 4.1); allowed here: none"
+        )
     return int({"none": t.NONE, "contacts": t.CONTACTS, "constraint": t.CONSTRAINT,
                 "atomics": t.ATOMICS, "all": t.ALL}[name])  # fmt: skip
 
