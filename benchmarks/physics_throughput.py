@@ -180,7 +180,9 @@ def engines() -> dict:
         "warp": ("warp", jitted("warp", opts(warp=dict(graph="step")))),
         "warp, episode graph": ("warp", jitted("warp", opts(warp=dict(graph="episode")))),
         "warp, deterministic contacts": (
-            "warp", jitted("warp", opts(warp=dict(deterministic="contacts")))),
+            "warp",
+            jitted("warp", opts(warp=dict(deterministic="contacts"))),
+        ),
         "warp, deterministic all": ("warp", jitted("warp", opts(warp=dict(deterministic="all")))),
         "mjx": ("mjx", jitted("mjx", opts(mjx=dict(while_linesearch=True)))),
         "mjx, its own line search": ("mjx", jitted("mjx", opts(mjx=dict(while_linesearch=False)))),

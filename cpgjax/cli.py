@@ -78,8 +78,8 @@ def options() -> list[Option]:
         for f in dataclasses.fields(cls):
             if node == "member" and f.name not in MEMBER_FIELDS:
                 continue
-            if f.name in NOT_FLAGS.get(node, ()):
-                continue
+            if f.name in NOT_FLAGS.get(node, ()) or dataclasses.is_dataclass(hints[f.name]):
+                continue  # a node of the tree (run.execution): its fields are the flags
             m = fields.meta(f)
             prefix = (
                 registry.STRATEGIES[node].prefix

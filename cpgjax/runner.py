@@ -29,8 +29,8 @@ import jax
 import numpy as np
 
 from cpgjax import checkpoints, distributed, interrupts, physics
-from cpgjax import versions as versions_lib
 from cpgjax import trainer as trainer_lib
+from cpgjax import versions as versions_lib
 from cpgjax.algorithms import registry
 from cpgjax.checkpoints import NoCheckpoint, RunError
 from cpgjax.config import Execution, TrainConfig, fingerprint_of

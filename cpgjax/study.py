@@ -367,8 +367,10 @@ def list_runs(planned: list[Planned], rates: dict[str, tuple[float, bool]], echo
         how = "measured here" if measured else "assumed (nothing measured in this folder yet)"
         echo(f"{'all':11} {'':28} {engine:7} {'':26} {n:15,} {_hours(n / rate):>10}"
              f"   at {rate:,.0f} env steps/s, {how}")  # fmt: skip
-    echo("(the runs of one body and episode length train together, across studies; on a GPU "
-         "the wall time is about the longest run's)")
+    echo(
+        "(the runs of one body and episode length train together, across studies; on a GPU "
+        "the wall time is about the longest run's)"
+    )
 
 
 def _hours(seconds: float) -> str:

@@ -240,3 +240,20 @@ def test_all_trains_the_grid_together_and_reports(tmp_path, capsys):
     assert read_csv(tmp_path / "grid" / "nominal" / "metrics.csv") == grid_rows
     assert cli("all", *tiny, "--out", tmp_path / "grid") == 2
     assert "already holds a run" in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("module", ["run", "study", "report", "replay", "versions"])
+def test_every_programs_help_shows_real_flags_and_defaults(module, capsys):
+    import importlib
+
+    main = importlib.import_module(f"cpgjax.{module}").main
+    if module == "versions":
+        main()
+    else:
+        with pytest.raises(SystemExit) as e:
+            main(["--help"])
+        assert e.value.code == 0
+    text = capsys.readouterr().out
+    assert text.strip()
+    for leak in (" object at 0x", "_MISSING_TYPE", "<class ", "<function "):
+        assert leak not in text, f"python -m cpgjax.{module} --help: {leak!r} in\n{text}"

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from cpgjax import halfcheetah as hc
-from cpgjax import rbfn
+from cpgjax import physics, rbfn
 from cpgjax.physics import mujoco_c
 
 
@@ -106,7 +106,8 @@ def test_backends_agree_on_average_in_float32():
     # the start state nudged by float32's resolution (on CPU-2 an episode moves by up to
     # 1.9 that way, and the mean of 24 by 0.2).  MJX must stay on that scale, and its mean
     # must not be offset beyond three standard errors of its differences (a real gap, as
-    # a wrong friction frame, shows as an offset; test_backends_agree_in_float64 holds float64 to 1e-3).
+    # a wrong friction frame, shows as an offset; test_backends_agree_in_float64 holds
+    # float64 to 1e-3).
     from cpgjax import cpg
 
     n, t = 24, 100
@@ -180,6 +181,10 @@ def test_non_finite_actions_and_unknown_backend():
         ValueError, match="backend 'gpu' is not a concrete backend; allowed: mujoco"
     ):
         hc.episode_return(jnp.zeros((1, 5, 6)), jnp.zeros((1, 9)), jnp.zeros((1, 9)), backend="gpu")
+    # the default, auto, is this host's choice (the C engine on a CPU), not an error
+    x = jnp.full((1, 5, 6), 0.3), jnp.zeros((1, 9)), jnp.zeros((1, 9))
+    want = hc.episode_return(*x, backend=physics.resolve("auto")[0])
+    np.testing.assert_array_equal(np.asarray(hc.episode_return(*x)), np.asarray(want))
 
 
 @pytest.mark.parametrize("backend", ["mujoco", "mjx"])

@@ -106,8 +106,13 @@ def test_the_campaign_trains_identical_runs_once(tmp_path, capsys):
     totals = [line for key, line in rows.items() if key[0] == "all"]
     assert len(totals) == 1 and "mujoco" in totals[0]
     # a finished run elsewhere is what the duplicate points at
-    planned = [p for name in ("paper", "noise") for p in study.plan(
-        experiments.study(name), tmp_path, "mujoco", "test", only={"alternating_noisy", "paper"})]
+    planned = [
+        p
+        for name in ("paper", "noise")
+        for p in study.plan(
+            experiments.study(name), tmp_path, "mujoco", "test", only={"alternating_noisy", "paper"}
+        )
+    ]
     planned[1].status = "finished"
     study.share_identical(planned)
     assert planned[0].status == f"same as {planned[1].folder}"

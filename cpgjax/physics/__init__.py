@@ -235,7 +235,10 @@ BACKENDS = ("auto", *ENGINES)
 
 
 def engine(name: str):
-    """The module of the concrete backend ``name`` (ValueError for an unknown or ``auto``)."""
+    """The module of the concrete backend ``name``; ``auto`` is :func:`resolve`'s choice for
+    this host (ValueError for an unknown name)."""
+    if name == "auto":
+        name = resolve("auto")[0]
     if name not in ENGINES:
         raise ValueError(
             f"backend {name!r} is not a concrete backend; allowed: {', '.join(ENGINES)}"

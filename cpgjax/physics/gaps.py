@@ -70,7 +70,9 @@ def gpu_engine_gaps(m: mujoco.MjModel, backend: str, release=None) -> list[str]:
             f"(MuJoCo C {mujoco.__version__} adds the Runge-Kutta-Munthe-Kaas correction to its "
             f"orientation, {name} does not)"
         )
-    if m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and _has_gap("capsule_frame", backend, release):
+    if m.opt.cone == mujoco.mjtCone.mjCONE_PYRAMIDAL and _has_gap(
+        "capsule_frame", backend, release
+    ):
         d = mujoco.MjData(m)
         mujoco.mj_kinematics(m, d)
         pairs = [(p, c) for p, c, dim in _capsule_plane_pairs(m) if dim >= 3]
