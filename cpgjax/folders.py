@@ -4,6 +4,7 @@ it deletes).  The impure edge of :mod:`cpgjax.run`, shared by replay, report and
 
 from __future__ import annotations
 
+import contextlib
 import fnmatch
 import os
 import shutil
@@ -32,7 +33,7 @@ def load_saved(out: Path):
                 if found
                 else f"no {CONFIG_FILE} and no checkpoint there"
             )
-            if out.is_dir() and any(out.iterdir()):
+            if out.is_dir() and any(p.name != LOCK_FILE for p in out.iterdir()):
                 why += "; --force deletes what is there and starts over"
             raise cli.UsageError(f"nothing to resume in {out}: {why}")
         step, data = recorded
@@ -74,13 +75,73 @@ def recorded_config(directory: Path) -> tuple[int, dict] | None:
     return None
 
 
-def prepare_out(out: Path, resume: bool, force: bool) -> None:
-    """Check and create the output folder (UsageError when it may not be used); ``force``
-    deletes the run in it, saying what it deletes."""
+LOCK_FILE = ".writer.lock"
+"""Who holds a run folder's writer's lock (:func:`writer_lock`), while it holds it."""
+
+
+class WriterLock:
+    """This process's hold on a run folder: an exclusive ``flock`` on the folder itself,
+    released by :meth:`release`, or by the OS when the process ends, however it ends."""
+
+    def __init__(self, fd: int, folder: Path, made: bool):
+        self.fd, self.folder, self.made = fd, folder, made  # made: taking it made the folder
+
+    def release(self) -> None:
+        if self.fd >= 0:
+            with contextlib.suppress(OSError):
+                (self.folder / LOCK_FILE).unlink()
+            os.close(self.fd)  # closing the descriptor drops the flock
+            self.fd = -1
+
+    def discard(self) -> None:
+        """Release, and remove the folder if taking the lock made it (a refused run leaves
+        no trace)."""
+        self.release()
+        if self.made:
+            with contextlib.suppress(OSError):
+                self.folder.rmdir()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.release()
+
+
+def writer_lock(folder: Path, program: str) -> WriterLock:
+    """Take the one writer's lock of ``folder`` (made if need be): an exclusive ``flock`` on
+    the folder, with the holder written to its :data:`LOCK_FILE`.  A UsageError naming the
+    holder's PID when another process holds it; the lock of a killed process is free again
+    (the OS dropped it) and is taken over.  Readers (report, replay, ``--list``) take none."""
+    import fcntl
+    import time
+
+    from cpgjax import cli, io
+
+    _check_path(folder)
+    made = not folder.exists()
+    folder.mkdir(parents=True, exist_ok=True)
+    fd = os.open(folder, os.O_RDONLY)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError:
+        os.close(fd)
+        try:
+            holder = (folder / LOCK_FILE).read_text().strip() or "another process"
+        except OSError:
+            holder = "another process"
+        raise cli.UsageError(
+            f"{folder} is being written by {holder}; one writer per run folder: wait for it "
+            "to end, or stop it (its checkpoint then resumes)"
+        ) from None
+    info = f"process {os.getpid()} ({program}, since {time.strftime('%Y-%m-%d %H:%M:%S')})"
+    io.write_text(folder / LOCK_FILE, info)
+    return WriterLock(fd, folder, made)
+
+
+def _check_path(out: Path) -> None:
     from cpgjax import cli
 
-    if resume and force:
-        raise cli.UsageError("--resume and --force contradict each other; pass one")
     if out.exists() and not out.is_dir():
         raise cli.UsageError(f"--out {out} is a file, not a folder")
     probe = out
@@ -90,7 +151,18 @@ def prepare_out(out: Path, resume: bool, force: bool) -> None:
         raise cli.UsageError(f"--out {out} cannot be made: {probe} is a file")
     if probe.exists() and not os.access(probe, os.W_OK | os.X_OK):
         raise cli.UsageError(f"--out {out} is not writable (no write permission on {probe})")
-    entries = sorted(out.iterdir()) if out.exists() else []
+
+
+def prepare_out(out: Path, resume: bool, force: bool) -> None:
+    """Check and create the output folder (UsageError when it may not be used); ``force``
+    deletes the run in it, saying what it deletes (never the writer's lock, which the
+    caller holds: :func:`writer_lock`)."""
+    from cpgjax import cli
+
+    if resume and force:
+        raise cli.UsageError("--resume and --force contradict each other; pass one")
+    _check_path(out)
+    entries = sorted(p for p in out.iterdir() if p.name != LOCK_FILE) if out.exists() else []
     if not entries or resume:
         return
     holds_run = (out / CONFIG_FILE).is_file() or (out / "checkpoints").is_dir()

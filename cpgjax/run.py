@@ -166,8 +166,7 @@ def _main(argv) -> int:
     args = build_parser().parse_args(argv)
     interrupts.check()  # a signal during the imports: stop before any work
     logging.basicConfig(level=logging.WARNING, format="%(levelname)s %(name)s: %(message)s")
-    from cpgjax import checkpoints, distributed, folders, io, outputs, progress, report, runner
-    from cpgjax import config as config_lib
+    from cpgjax import distributed, folders
 
     distributed.initialize(args.coordinator, args.num_processes, args.process_id, "cpgjax.run")
     run, out = _config(args)
@@ -176,9 +175,28 @@ def _main(argv) -> int:
     distributed.devices_for(block.stop - block.start, run.execution.devices)
     interrupts.check()
     main = distributed.is_main()
+    lock = None
     if main:  # everything is checked: only now is the output folder touched
-        folders.prepare_out(out, args.resume, args.force)
-        out.mkdir(parents=True, exist_ok=True)
+        if args.resume and args.force:
+            folders.prepare_out(out, args.resume, args.force)  # the contradiction, first
+        lock = folders.writer_lock(out, "cpgjax.run")  # one writer per run folder
+        try:
+            folders.prepare_out(out, args.resume, args.force)
+        except BaseException:
+            lock.discard()
+            raise
+    try:
+        return _train(args, run, out, main)
+    finally:
+        if lock is not None:
+            lock.release()
+
+
+def _train(args, run, out: Path, main: bool) -> int:
+    """Train the checked run into ``out`` (its writer's lock held), write its outputs."""
+    from cpgjax import checkpoints, distributed, folders, io, outputs, progress, report, runner
+    from cpgjax import config as config_lib
+
     distributed.barrier("prepared")
     if main:
         _print_header(run)

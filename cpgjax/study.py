@@ -236,8 +236,8 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
         ex = dataclasses.replace(
             ex, **{k: v for k, v in (("chunk", chunk), ("checkpoint_every", checkpoint_every)) if v}
         )
+        locks = _lock_all([p.folder for p in group])  # one writer per run folder
         for p in group:
-            p.folder.mkdir(parents=True, exist_ok=True)
             if not (p.folder / "checkpoints").exists() and p.status == "new":
                 _clear(p.folder)
             io.write_json(p.folder / "config.json", config_lib.to_json(p.config))
@@ -262,24 +262,46 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
             progress.console(f"{body}: {len(group)} runs", enabled=not quiet),
             progress.metrics_csv([outputs.folders(p.config, p.folder) for p in group]),
         ]
-        runner.run_parts(
-            parts,
-            group[0].config.seed_list,
-            execution=ex,
-            resume=True,
-            progress_fn=progress.combine(*fns),
-            should_stop=(lambda: "budget" if time.monotonic() > deadline else None)
-            if deadline is not None
-            else None,
-            on_finished=done,
-        )
+        try:
+            runner.run_parts(
+                parts,
+                group[0].config.seed_list,
+                execution=ex,
+                resume=True,
+                progress_fn=progress.combine(*fns),
+                should_stop=(lambda: "budget" if time.monotonic() > deadline else None)
+                if deadline is not None
+                else None,
+                on_finished=done,
+            )
+        finally:
+            for lock in locks:
+                lock.release()
     return finished
+
+
+def _lock_all(paths: list[Path]) -> list:
+    """The writer's lock of every folder (ValueError naming the holder where another
+    process writes one; the locks taken so far are released)."""
+    from cpgjax import cli, folders
+
+    locks = []
+    try:
+        for path in paths:
+            locks.append(folders.writer_lock(path, "cpgjax.study"))
+    except cli.UsageError as e:
+        for lock in locks:
+            lock.release()
+        raise ValueError(str(e)) from None
+    return locks
 
 
 def _clear(folder: Path) -> None:
     """Empty a new run's folder of what an unfinished first attempt left (never a checkpoint)."""
+    from cpgjax import folders
+
     for p in folder.iterdir():
-        if p.name != "checkpoints":
+        if p.name not in ("checkpoints", folders.LOCK_FILE):
             p.unlink() if p.is_file() else shutil.rmtree(p)
 
 

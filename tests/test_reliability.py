@@ -4,7 +4,10 @@ Each probe either gets one line and exit code 2, or a correct result.
 """
 
 import json
+import os
 import shutil
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -19,6 +22,7 @@ from cpgjax import (
     run,
     runner,
     stats,
+    study,
     trainer,
 )
 from cpgjax import cli as cli_lib
@@ -635,3 +639,39 @@ def test_resume_from_a_damaged_checkpoint_prints_only_its_warning(tmp_path):
     assert p.returncode == 0, err[-3000:]
     assert "resuming from generation 3" in text
     assert len(err.strip().splitlines()) == 1 and "is damaged" in err, err[-3000:]
+
+
+def test_one_writer_per_run_folder(tmp_path, capsys):
+    # a second writer refuses in one line naming the holder; the lock of a SIGKILL'd holder
+    # is free again and is taken over; readers take no lock
+    out = tmp_path / "run"
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys; from pathlib import Path; from cpgjax import folders; "
+         f"folders.writer_lock(Path({str(out)!r}), 'a test'); print('locked', flush=True); "
+         "sys.stdin.read()"],
+        stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        assert holder.stdout.readline().strip() == "locked"  # waits on the line, no sleep
+        err = one_line_error(capsys, cli("nominal", "--steps", 5, "--generations", 1, "--out", out),
+                             f"{out} is being written by process {holder.pid} (a test")  # fmt: skip
+        assert "one writer per run folder" in err
+        plan = study.plan(experiments.study("paper"), tmp_path / "r", "mujoco", "test")
+        with pytest.raises(ValueError, match=f"is being written by process {holder.pid}"):
+            study._lock_all([plan[0].folder, out])
+        assert folders.writer_lock(plan[0].folder, "again").release() is None  # released
+        holder.kill()  # SIGKILL: no clean-up ran
+        holder.wait()
+        with folders.writer_lock(out, "after the kill"):
+            assert f"process {os.getpid()} (after the kill" in (out / folders.LOCK_FILE).read_text()
+    finally:
+        holder.kill()
+        holder.wait()
+
+
+def test_a_refused_run_leaves_no_lock_in_a_foreign_folder(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("not cpgjax's")
+    one_line_error(capsys, cli("nominal", "--force", "--out", out), "--force refused")
+    assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
