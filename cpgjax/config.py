@@ -181,7 +181,11 @@ class TrainConfig(Checked):
     engine: physics.EngineOptions = setting(physics.EngineOptions(), "the engines' settings")
 
     def check(self):
-        entry = registry.get(self.strategy)
+        # the strategy's name and settings class; its optional package is needed only to
+        # train it (trainer.build_algorithm), not to read a saved run of it
+        entry = registry.STRATEGIES.get(self.strategy)
+        if entry is None:
+            raise ConfigError("strategy", self.strategy, ", ".join(registry.STRATEGIES), "unknown")
         if self.settings is None:
             object.__setattr__(self, "settings", entry.settings())
         if not isinstance(self.settings, entry.settings):
@@ -324,14 +328,13 @@ def to_json(run: RunConfig) -> dict:
 
 
 def _decode_settings(value, data, path):
+    # reading a saved run needs the strategy's settings class only, not its optional
+    # package (a report of an evosax run on a machine without evosax)
     name = data.get("strategy")
-    try:
-        cls = registry.get(name).settings
-    except ValueError as e:
-        raise ConfigError(
-            path.rsplit(".", 1)[0] + ".strategy", name, str(e).split("allowed: ")[-1], "unknown"
-        ) from None
-    return fields.from_dict(cls, value, prefix=path + ".")
+    if not isinstance(name, str) or name not in registry.STRATEGIES:
+        where = path.rsplit(".", 1)[0] + ".strategy"
+        raise ConfigError(where, name, ", ".join(registry.STRATEGIES), "unknown")
+    return fields.from_dict(registry.STRATEGIES[name].settings, value, prefix=path + ".")
 
 
 def member_from_dict(d: Any, prefix: str = "") -> TrainConfig:

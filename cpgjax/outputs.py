@@ -92,7 +92,7 @@ def _protocol_text(p: config_lib.Protocol) -> str:
 
 
 def write_experiment(run: config_lib.RunConfig, name: str, folder: Path, results,
-                     train_seconds: float, *, figures: bool = True) -> dict:  # fmt: skip
+                     train_seconds: float | None, *, figures: bool = True) -> dict:  # fmt: skip
     """One experiment's folder (see the module docstring); returns its summary."""
     import jax
 
@@ -122,6 +122,9 @@ def write_experiment(run: config_lib.RunConfig, name: str, folder: Path, results
         "steps": first.steps,
         "cpg_sets": list(first.cpg_sets),
         "noise_sigma": first.noise_sigma,
+        # the run's wall time over every session that trained it, and this session's share
+        # (None: a study, which trains many runs in one program)
+        "train_seconds": float(results[0].wall[-1]) if len(results[0].wall) else 0.0,
         "train_seconds_this_session": train_seconds,
         "protocol": fields.to_dict(protocol),
         "protocol_text": _protocol_text(protocol),

@@ -251,9 +251,8 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
             p = group[i]
             if p.status == "finished":
                 return
-            seconds = float(results[0].wall[-1]) if len(results[0].wall) else 0.0
             outputs.write_experiment(p.config, p.config.members[0].experiment, p.folder,
-                                     results, seconds, figures=False)  # fmt: skip
+                                     results, None, figures=False)  # fmt: skip
             p.status = "finished"
             finished += 1
             echo(f"  finished: {p.folder}")

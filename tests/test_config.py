@@ -98,14 +98,25 @@ def test_config_json_round_trip_and_fingerprint():
 )
 def test_a_bad_config_json_on_resume_is_one_line(tmp_path, capsys, change, words):
     out = tmp_path / "run"
-    shutil.copytree(DATA / "run_g2", out)
-    assert cli("alternating_noisy", "--resume", "--quiet", "--out", out) == 0  # now format 2
-    capsys.readouterr()
+    shutil.copytree(V2 / "run_g2", out)  # a format-2 run: refused before any training
     good = json.loads((out / "config.json").read_text())
     (out / "config.json").write_text(json.dumps(change(good)))
     assert cli("alternating_noisy", "--resume", "--quiet", "--out", out) == 2
     err = capsys.readouterr().err.strip()
     assert words in err and len(err.splitlines()) == 1 and "Traceback" not in err, err
+
+
+def test_a_saved_run_of_an_optional_strategy_reads_without_its_package(monkeypatch):
+    pytest.importorskip("evosax")
+    from cpgjax.algorithms import registry
+
+    members = (experiments.config("nominal", "open_es", steps=10, backend="mujoco"),)
+    data = json.loads(json.dumps(config.to_json(config.RunConfig(name="nominal", members=members))))
+    monkeypatch.setattr(registry.Strategy, "available", lambda self: False)  # no evosax here
+    assert config.from_json(data).members[0].settings == members[0].settings
+    data["members"][0]["strategy"] = "nope"
+    with pytest.raises(fields.ConfigError, match="strategy='nope' is unknown; allowed: ea, pibb"):
+        config.from_json(data)
 
 
 def test_the_backend_is_resolved_once_per_run(tmp_path, monkeypatch):

@@ -66,6 +66,11 @@ def test_a_study_stopped_by_its_budget_resumes_to_the_uninterrupted_numbers(tmp_
         )
         summary = json.loads((cut / root / name / "summary.json").read_text())
         assert set(summary["algorithms"]) == {"ea", "pibb"} and "figure" not in summary
+        with open(cut / root / name / "metrics.csv") as f:
+            wall = float(list(csv.reader(f))[-1][7])  # wall seconds, over both calls
+        assert summary["train_seconds"] == pytest.approx(wall, abs=1e-3)
+        assert summary["train_seconds_this_session"] is None
+        assert [v["from_generation"] for v in summary["versions"]] == [0]  # same versions
         assert not (cut / root / name / "reward_curve.png").exists()  # no images in results/
     # finished runs are skipped: nothing is trained again, nothing changes
     before = (cut / root / "paper" / "metrics.csv").read_bytes()
