@@ -2,7 +2,8 @@
 # One slice (one device call, at most ~9 minutes) of the campaign on a GPU host, used whole:
 # the C engine trains CPU_STUDY (ONLY: its runs) on cores 4.., and the GPU either measures
 # (PHASE=measure: warp's determinism cost and the ISA check of the pinned tests) or trains
-# GPU_STUDY on MuJoCo Warp (PHASE=train) on cores 0-3.
+# GPU_STUDY on MuJoCo Warp (PHASE=train; after measuring, for what is left of the slice)
+# on cores 0-3.
 #   bash benchmarks/gpu_campaign.sh PHASE OUTDIR
 # Studies live in /tmp/host_results on the host while it stays warm (copied from the tree's
 # results/ the first time); every call copies them to OUTDIR/results: put that back under
@@ -23,7 +24,7 @@ case $phase in
   measure)
     # the pinned-number tests on this host's CPU: its own ISA, then capped at AVX2 as the tests do
     (JAX_PLATFORMS=cpu CPGJAX_THREADS=1 taskset -c 0 python3 -c "from cpgjax import versions; print('host ISA', versions.cpu_isa())"
-     for flags in "--xla_cpu_max_isa=AVX2" ""; do
+     for flags in "--xla_cpu_max_isa=AVX2" "--xla_cpu_max_isa=AVX512"; do
        echo "XLA_FLAGS=$flags"
        JAX_PLATFORMS=cpu CPGJAX_THREADS=1 XLA_FLAGS="$flags" taskset -c 0 timeout 300 python3 -m pytest -q -p no:cacheprovider \
          -o addopts="" "tests/test_config.py::test_a_first_format_run_resumes_to_its_own_numbers" 2>&1 | grep -E "index|passed|failed" | head -3
@@ -32,7 +33,32 @@ case $phase in
     (cd benchmarks && gpu timeout $((min * 60)) python3 physics_throughput.py \
       --engines warp "warp, deterministic contacts" "warp, deterministic all" \
       --batch 1200 16384 --steps 100 --repeats 2 --error-max-batch 0) 2>&1 | grep -v "^Module" > "$out/determinism_cost.txt"
-    wait "$isa" ;;
+    wait "$isa"
+    # the cheapest determinism that makes two calls equal at 1,200 worlds, if within 30 %
+    det=$(python3 - "$out/determinism_cost.txt" <<'EOF2'
+import sys
+rows = {}
+for line in open(sys.argv[1]):
+    c = [x.strip() for x in line.split("|")[1:-1]]
+    if len(c) > 11 and c[1] == "1200":
+        rows[c[0]] = (float(c[7]), c[11] == "yes")
+base = rows.get("warp", (None,))[0]
+pick = "none"
+for name, det in (("warp, deterministic contacts", "contacts"), ("warp, deterministic all", "all")):
+    if base and name in rows and rows[name][1] and rows[name][0] <= 1.3 * base:
+        pick = det
+        break
+print(pick)
+EOF2
+)
+    echo "determinism chosen for the GPU study: ${det:-none}" >> "$out/determinism_cost.txt"
+    left=$(( min * 60 - ($(date +%s) - s) ))  # what is left of the slice: the GPU trains
+    if [ "$left" -gt 120 ]; then
+      gpu python3 -m cpgjax.study "${GPU_STUDY:-strategies}" ${GPU_ONLY:+--only "$GPU_ONLY"} \
+        --backend warp --warp-deterministic "${det:-none}" --out "$hr" --budget-minutes "$(( left / 60 ))" \
+        --checkpoint-every 1 --quiet > "$out/gpu_study.log" 2>&1
+      echo "gpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/gpu_study.log"
+    fi ;;
   train)
     gpu python3 -m cpgjax.study "${GPU_STUDY:-strategies}" ${GPU_ONLY:+--only "$GPU_ONLY"} \
       --backend warp ${WARP_ARGS:-} --out "$hr" --budget-minutes "$min" --checkpoint-every 1 \
@@ -42,4 +68,4 @@ case $phase in
 esac
 wait "$cpu"
 echo "cpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/cpu_study.log"
-mkdir -p "$out/results" && cp -r "$hr"/. "$out/results/"
+tar -cf "$out/results.tar" -C "$hr" .  # one file: a deep folder does not come back
