@@ -4,10 +4,6 @@ import os
 os.environ.setdefault("CPGJAX_THREADS", "2")
 # Offscreen rendering without a display (Mesa's EGL on a CPU machine).
 os.environ.setdefault("MUJOCO_GL", "egl")
-# XLA compiles for the host's CPU, and a wider vector unit rounds float32 sums otherwise:
-# the numbers pinned in tests/data hold for code compiled for AVX2 (tests/data/README.md).
-if "xla_cpu_max_isa" not in os.environ.get("XLA_FLAGS", ""):
-    os.environ["XLA_FLAGS"] = (os.environ.get("XLA_FLAGS", "") + " --xla_cpu_max_isa=AVX2").strip()
 
 
 import numpy as np  # noqa: E402

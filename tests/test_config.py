@@ -7,9 +7,10 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
-from cpgjax import config, experiments, fields, physics, run
+from cpgjax import config, experiments, fields, physics, run, versions
 
 DATA = Path(__file__).parent / "data" / "v1"
 V2 = Path(__file__).parent / "data" / "v2"
@@ -24,6 +25,21 @@ def rows(path):
         return [r[:7] for r in csv.reader(f)]
 
 
+def assert_resumed_to(got, fixture):
+    """A resumed run's metrics equal the fixture's exactly where the fixture was made
+    (its made_on.json: the machine and versions), and to 1e-4 elsewhere: other CPUs and
+    versions round float32 otherwise in the sixth digit (tests/data/README.md)."""
+    want = rows(fixture / "metrics_g4.csv")
+    made_on = json.loads((fixture / "made_on.json").read_text())
+    here = versions.record()
+    if all(here.get(k) == v for k, v in made_on.items()):
+        assert got == want
+        return
+    assert [r[:4] + r[6:] for r in got] == [r[:4] + r[6:] for r in want]
+    num = lambda rs: np.array([[float(x) for x in r[4:6]] for r in rs[1:]])  # noqa: E731
+    np.testing.assert_allclose(num(got), num(want), rtol=1e-4, atol=1e-4)
+
+
 def test_a_first_format_run_resumes_to_its_own_numbers(tmp_path):
     # tests/data/v1/run_g2 was written before the configuration tree (flat config.json,
     # first-format fingerprints); metrics_g4.csv is the same run carried to 4 generations
@@ -31,7 +47,7 @@ def test_a_first_format_run_resumes_to_its_own_numbers(tmp_path):
     out = tmp_path / "run"
     shutil.copytree(DATA / "run_g2", out)
     assert cli("alternating_noisy", "--resume", "--generations", 4, "--quiet", "--out", out) == 0
-    assert rows(out / "metrics.csv") == rows(DATA / "metrics_g4.csv")
+    assert_resumed_to(rows(out / "metrics.csv"), DATA)
     saved = json.loads((out / "config.json").read_text())
     assert saved["format"] == config.FORMAT and saved["legacy_fingerprint"]["members"]
     assert cli("alternating_noisy", "--resume", "--generations", 5, "--quiet", "--out", out) == 0
@@ -46,7 +62,7 @@ def test_a_format_2_run_resumes_to_its_own_numbers(tmp_path):
     out = tmp_path / "run"
     shutil.copytree(V2 / "run_g2", out)
     assert cli("alternating_noisy", "--resume", "--generations", 4, "--quiet", "--out", out) == 0
-    assert rows(out / "metrics.csv") == rows(V2 / "metrics_g4.csv")
+    assert_resumed_to(rows(out / "metrics.csv"), V2)
 
 
 def test_config_json_round_trip_and_fingerprint():
