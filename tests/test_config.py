@@ -40,6 +40,20 @@ def assert_resumed_to(got, fixture):
     np.testing.assert_allclose(num(got), num(want), rtol=1e-4, atol=1e-4)
 
 
+def test_pinned_rows_are_exact_where_made_and_close_elsewhere(monkeypatch):
+    want = rows(DATA / "metrics_g4.csv")
+    nudged = [r[:5] + [f"{float(r[5]) * (1 + 2e-6):.6g}"] + r[6:] for r in want[1:]]
+    made_on = json.loads((DATA / "made_on.json").read_text())
+    monkeypatch.setattr(versions, "record", lambda: dict(made_on))  # the machine that made it
+    with pytest.raises(AssertionError):
+        assert_resumed_to([want[0], *nudged], DATA)
+    monkeypatch.setattr(versions, "record", lambda: {**made_on, "cpu_isa": "AVX512"})
+    assert_resumed_to([want[0], *nudged], DATA)  # another machine: the sixth digit may move
+    far = [r[:5] + [str(float(r[5]) + 0.01)] + r[6:] for r in want[1:]]
+    with pytest.raises(AssertionError):
+        assert_resumed_to([want[0], *far], DATA)
+
+
 def test_a_first_format_run_resumes_to_its_own_numbers(tmp_path):
     # tests/data/v1/run_g2 was written before the configuration tree (flat config.json,
     # first-format fingerprints); metrics_g4.csv is the same run carried to 4 generations
