@@ -20,6 +20,7 @@ with the same :func:`signals` the evaluation uses).
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import NamedTuple
 
 import jax
@@ -118,11 +119,13 @@ def signals(
     set_index: jax.Array | None = None,
     fresh: jax.Array | None = None,
     history: jax.Array | None = None,
+    noise_sigma: jax.Array | None = None,
 ) -> tuple[cpg.Signal, jax.Array]:
     """The CPG signals ``[n, T, 2]`` of a batch's episodes and their set indices ``[n]``.
 
     What :func:`episodes` feeds the network, from the same ``key``; ``history[n, H, 2]``
-    is each carried delay line (``delay_line="carried"`` only; None there: zeros).
+    is each carried delay line (``delay_line="carried"`` only; None there: zeros);
+    ``noise_sigma``: the noise's std as an input (default: the config's).
     """
     k_set, k_sig, _ = jax.random.split(key, 3)
     table = cpg.set_table(config.cpg_sets)
@@ -141,7 +144,7 @@ def signals(
         table,
         set_index,
         config.steps,
-        config.noise_sigma,
+        config.noise_sigma if noise_sigma is None else noise_sigma,
         config.noise_placement,
         fixed,
         config.noise_start,
@@ -172,6 +175,7 @@ def episodes(
     set_index: jax.Array | None = None,
     fresh: jax.Array | None = None,
     history: jax.Array | None = None,
+    noise_sigma: jax.Array | None = None,
 ) -> Episodes:
     """Actions and initial states of ``theta[N, D]``'s episodes, fresh randomness from ``key``.
 
@@ -182,7 +186,7 @@ def episodes(
     """
     n = theta.shape[0]
     _, _, k_reset = jax.random.split(key, 3)
-    sig, set_index = signals(config, key, n, set_index, fresh, history)
+    sig, set_index = signals(config, key, n, set_index, fresh, history, noise_sigma)
     params = jax.vmap(lambda t: unravel(config, t))(theta)
     acts = jax.vmap(lambda p, s: rbfn.actions(p, s, config.network))(params, sig)
     qpos0, qvel0 = jax.vmap(lambda k: physics.reset_state(k, config.morph))(
@@ -212,9 +216,16 @@ def rollout(
     set_index: jax.Array | None = None,
     fresh: jax.Array | None = None,
     history: jax.Array | None = None,
+    noise_sigma: jax.Array | None = None,
 ) -> Outcome:
     """Simulate ``theta[N, D]``: one episode each (see :func:`episodes`)."""
-    return simulate(config, episodes(config, theta, key, set_index, fresh, history))
+    return simulate(config, episodes(config, theta, key, set_index, fresh, history, noise_sigma))
+
+
+@functools.partial(jax.jit, static_argnums=0)
+def _assessed(config: EvalConfig, theta, key, set_index, noise_sigma) -> Outcome:
+    """:func:`assess`'s batch, compiled once per configuration and shape (sigma an input)."""
+    return rollout(config, theta, key, set_index, noise_sigma=noise_sigma)
 
 
 def assess(
@@ -234,17 +245,15 @@ def assess(
     """
     s, d = thetas.shape
     rows = []
+    # trained policies at random phases, whatever the training protocol's start phase; one
+    # compiled program for every noise level (its sigma an input)
+    ec = dataclasses.replace(config, cpg_sets=sets, noise_sigma=0.0, start_phase="random")
+    n_sets = len(sets)
+    theta = jnp.broadcast_to(thetas[:, None, None], (s, n_sets, episodes, d)).reshape(-1, d)
+    idx = jnp.broadcast_to(jnp.arange(n_sets)[None, :, None], (s, n_sets, episodes)).reshape(-1)
     for j, sigma in enumerate(noise_levels):
-        # trained policies at random phases, whatever the training protocol's start phase
-        ec = dataclasses.replace(
-            config, cpg_sets=sets, noise_sigma=float(sigma), start_phase="random"
-        )
-        n_sets = len(sets)
-        theta = jnp.broadcast_to(thetas[:, None, None], (s, n_sets, episodes, d)).reshape(-1, d)
-        idx = jnp.broadcast_to(jnp.arange(n_sets)[None, :, None], (s, n_sets, episodes)).reshape(-1)
-        out = jax.jit(lambda t, k, i, ec=ec: rollout(ec, t, k, i))(
-            theta, jax.random.fold_in(key, j), idx
-        )
+        dataclasses.replace(ec, noise_sigma=float(sigma))  # the config's rule for a level
+        out = _assessed(ec, theta, jax.random.fold_in(key, j), idx, jnp.float32(sigma))
         ret = jnp.reshape(out.ret, (s, n_sets, episodes))
         vel = jnp.reshape(out.velocity, (s, n_sets, episodes))
         for i, name in enumerate(sets):

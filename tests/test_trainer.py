@@ -180,3 +180,33 @@ def test_bad_group():
         trainer.make_group([cfg("ea"), cfg("pibb", "nominal", steps=20)])
     with pytest.raises(ValueError, match="train\\(\\) needs members of one length"):
         trainer.make_group([cfg("ea"), cfg("ea", "nominal", gens=3)]).train([0])
+
+
+def test_assess_compiles_once_for_every_noise_level_and_equals_a_direct_rollout():
+    import dataclasses
+
+    import jax.numpy as jnp
+
+    from cpgjax import cpg, evaluate
+
+    c = cfg("ea", exp="alternating_noisy", gens=1, steps=20, backend="mujoco")
+    ec = c.eval_config
+    thetas = jax.vmap(lambda k: evaluate.init_theta(k, ec))(jax.random.split(jax.random.key(1), 2))
+    evaluate._assessed.clear_cache()
+    key = jax.random.key(7)
+    rows = evaluate.assess(ec, thetas, key, episodes=2, noise_levels=(0.0, 0.05, 0.2))
+    evaluate.assess(ec, thetas, jax.random.key(8), episodes=2, noise_levels=(0.1,))
+    assert evaluate._assessed._cache_size() == 1  # one program: sigma is an input
+    # the same numbers, bit for bit, as the jitted rollout whose config carries the level
+    n_sets = len(cpg.SET_NAMES)
+    theta = jnp.repeat(jnp.repeat(thetas[:, None], n_sets, 1)[:, :, None], 2, 2).reshape(
+        -1, thetas.shape[1]
+    )
+    idx = jnp.broadcast_to(jnp.arange(n_sets)[None, :, None], (2, n_sets, 2)).reshape(-1)
+    direct = dataclasses.replace(ec, cpg_sets=cpg.SET_NAMES, noise_sigma=0.05, start_phase="random")
+    old = jax.jit(lambda t, k, i: evaluate.rollout(direct, t, k, i))  # sigma a constant
+    out = old(theta, jax.random.fold_in(key, 1), idx)
+    ret = jnp.reshape(out.ret, (2, n_sets, 2))
+    for i, name in enumerate(cpg.SET_NAMES):
+        row = next(r for r in rows if r["cpg_set"] == name and r["noise_sigma"] == 0.05)
+        assert row["mean_return"] == float(jnp.nanmean(ret[:, i]))
