@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -675,3 +676,37 @@ def test_a_refused_run_leaves_no_lock_in_a_foreign_folder(tmp_path, capsys):
     (out / "notes.txt").write_text("not cpgjax's")
     one_line_error(capsys, cli("nominal", "--force", "--out", out), "--force refused")
     assert sorted(p.name for p in out.iterdir()) == ["notes.txt"]
+
+
+class _Boom:
+    """Unpickling this runs a shell command: what a crafted best_params file could hold."""
+
+    def __init__(self, marker):
+        self.marker = marker
+
+    def __reduce__(self):
+        return (os.system, (f"touch {self.marker}",))
+
+
+def test_nothing_in_a_crafted_run_folder_is_executed(tmp_path, capsys):
+    v2 = Path(__file__).parent / "data" / "v2" / "run_g2"
+    marker = tmp_path / "executed"
+    # a pickle in best_params: replay (and the report's gait and sweep) refuse it unread
+    out = tmp_path / "pickled"
+    shutil.copytree(v2, out)
+    np.savez(out / "best_params_ea.npz", theta=np.array([_Boom(marker)], dtype=object))
+    one_line_error(capsys, replay.main([str(out), "--algorithm", "ea"]), "best_params_ea.npz",
+                   "damaged or not an .npz")  # fmt: skip
+    # a config.json naming a module where a strategy or body belongs: a name, never imported
+    for key, value in (("strategy", "os"), ("body", "subprocess")):
+        out = tmp_path / f"named_{key}"
+        shutil.copytree(v2, out)
+        data = json.loads((out / "config.json").read_text())
+        data["members"][0][key] = value
+        (out / "config.json").write_text(json.dumps(data))
+        one_line_error(capsys, cli("alternating_noisy", "--resume", "--quiet", "--out", out),
+                       f"{key}={value!r}")  # fmt: skip
+        one_line_error(capsys, replay.main([str(out)]), f"{key}={value!r}")
+        code = report.main([str(out), "--no-sweep", "--no-render", "--out", str(tmp_path)])
+        one_line_error(capsys, code, f"{key}={value!r}")
+    assert not marker.exists()
