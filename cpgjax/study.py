@@ -54,6 +54,11 @@ class Planned:
     status: str  # "new", "unfinished at N", "finished", "same as FOLDER"
     done: int = 0
     study: str = ""
+    same_as: Path | None = None  # the folder that trains this same run (share_identical)
+
+    @property
+    def to_train(self) -> bool:
+        return self.status != "finished" and self.same_as is None
 
     @property
     def env_steps(self) -> int:
@@ -184,7 +189,7 @@ def share_identical(planned: list[Planned]) -> list[Planned]:
         keep = max(group, key=lambda p: (rank.get(p.status, 0), p.done, -group.index(p)))
         for p in group:
             if p is not keep and p.status != "finished":
-                p.status = f"same as {keep.folder}"
+                p.same_as, p.status = keep.folder, f"same as {keep.folder}"
     return planned
 
 
@@ -220,7 +225,7 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
     from cpgjax import config as config_lib
     from cpgjax import io, outputs, progress, runner
 
-    todo = [p for p in planned if p.status != "finished" and not p.status.startswith("same as")]
+    todo = [p for p in planned if p.to_train]
     deadline = None if budget_minutes is None else time.monotonic() + 60 * budget_minutes
     finished = 0
     programs: dict[tuple, list[Planned]] = {}
@@ -377,7 +382,7 @@ def list_runs(planned: list[Planned], rates: dict[str, tuple[float, bool]], echo
          f"{'time here':>10}")  # fmt: skip
     per: dict[str, int] = {}
     for p in planned:
-        n = 0 if p.status == "finished" or p.status.startswith("same as") else p.env_steps
+        n = p.env_steps if p.to_train else 0
         engine = p.config.backend
         per[engine] = per.get(engine, 0) + n
         status = p.status if len(p.status) <= 26 else p.status[:23] + "..."
