@@ -1,9 +1,10 @@
 #!/usr/bin/env bash
-# One slice (one device call, at most ~9 minutes) of the campaign on a GPU host, used whole:
-# the C engine trains CPU_STUDY (ONLY: its runs) on cores 4.., and the GPU either measures
-# (PHASE=measure: warp's determinism cost and the ISA check of the pinned tests) or trains
-# GPU_STUDY on MuJoCo Warp (PHASE=train; after measuring, for what is left of the slice)
-# on cores 0-3.
+# One slice (one device call, at most ~9 minutes) of the campaign on a GPU host, used whole.
+# PHASE=train: `cpgjax.study STUDIES --engines warp,mujoco` splits the runs between MuJoCo
+# Warp on the GPU and the C engine on the host's other cores and trains both at once (its
+# --list, the projection, goes to OUTDIR/plan.txt first).  PHASE=measure: the C engine
+# trains CPU_STUDY (ONLY: its runs) on cores 4.. while the GPU measures warp's determinism
+# cost and the ISA check of the pinned tests, then trains GPU_STUDY for what is left.
 #   bash benchmarks/gpu_campaign.sh PHASE OUTDIR
 # Studies live in /tmp/host_results on the host while it stays warm (copied from the tree's
 # results/ the first time); every call copies them to OUTDIR/results: put that back under
@@ -15,13 +16,13 @@ cores=$(nproc); hr=/tmp/host_results; min=${MIN:-8}
 [ -d "$hr" ] || cp -r results "$hr"
 python3 -m cpgjax.versions > "$out/versions.txt" 2>&1
 s=$(date +%s)
-CPGJAX_THREADS=$((cores - 4)) taskset -c 4-$((cores - 1)) python3 -m cpgjax.study \
-  "${CPU_STUDY:-paper}" ${ONLY:+--only "$ONLY"} --backend mujoco --out "$hr" \
-  --budget-minutes "$min" --checkpoint-every 1 --quiet > "$out/cpu_study.log" 2>&1 &
-cpu=$!
 gpu() { taskset -c 0-3 "$@"; }
 case $phase in
   measure)
+    CPGJAX_THREADS=$((cores - 4)) taskset -c 4-$((cores - 1)) python3 -m cpgjax.study \
+      "${CPU_STUDY:-paper}" ${ONLY:+--only "$ONLY"} --backend mujoco --out "$hr" \
+      --budget-minutes "$min" --checkpoint-every 1 --quiet > "$out/cpu_study.log" 2>&1 &
+    cpu=$!
     # the pinned-number tests on this host's CPU: its own ISA, then capped at AVX2 as the tests do
     (JAX_PLATFORMS=cpu CPGJAX_THREADS=1 taskset -c 0 python3 -c "from cpgjax import versions; print('host ISA', versions.cpu_isa())"
      for flags in "--xla_cpu_max_isa=AVX2" "--xla_cpu_max_isa=AVX512"; do
@@ -60,12 +61,15 @@ EOF2
       echo "gpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/gpu_study.log"
     fi ;;
   train)
-    gpu python3 -m cpgjax.study "${GPU_STUDY:-strategies}" ${GPU_ONLY:+--only "$GPU_ONLY"} \
-      --backend warp ${WARP_ARGS:-} --out "$hr" --budget-minutes "$min" --checkpoint-every 1 \
-      --quiet > "$out/gpu_study.log" 2>&1
-    echo "gpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/gpu_study.log" ;;
+    python3 -m cpgjax.study "${STUDIES:-paper,strategies}" --engines warp,mujoco --out "$hr" \
+      --list > "$out/plan.txt" 2>&1
+    python3 -m cpgjax.study "${STUDIES:-paper,strategies}" --engines warp,mujoco --out "$hr" \
+      --budget-minutes "$min" --checkpoint-every 1 ${WARP_ARGS:-} > "$out/gpu_study.log" 2>&1
+    echo "split exit $? after $(( $(date +%s) - s )) s" >> "$out/gpu_study.log" ;;
   *) echo "phase: one of measure, train" >&2; exit 2 ;;
 esac
-wait "$cpu"
-echo "cpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/cpu_study.log"
+if [ -n "${cpu:-}" ]; then
+  wait "$cpu"
+  echo "cpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/cpu_study.log"
+fi
 tar -cf "$out/results.tar" -C "$hr" .  # one file: a deep folder does not come back

@@ -27,10 +27,7 @@ from cpgjax import config as config_lib
 from cpgjax import fields, morphologies, physics, rbfn
 from cpgjax.algorithms import registry
 from cpgjax.fields import ConfigError
-
-
-class UsageError(Exception):
-    """Bad command-line input: one line, exit code 2."""
+from cpgjax.io import UsageError  # noqa: F401  (raised by the flags' checks; io maps it to 2)
 
 
 @dataclasses.dataclass(frozen=True)

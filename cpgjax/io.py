@@ -84,6 +84,10 @@ class BadFile(ValueError):
     """A run file that is missing, truncated or not what cpgjax writes (one-line message)."""
 
 
+class UsageError(ValueError):
+    """Bad command-line input (a flag, a folder given to ``--out``): one line, exit code 2."""
+
+
 def read_json(path):
     """The JSON in ``path``; :class:`BadFile` naming the file when it cannot be read."""
     try:

@@ -17,17 +17,15 @@ is complete.
 
 from __future__ import annotations
 
+import dataclasses
 from pathlib import Path
 from typing import NamedTuple
 
 import numpy as np
 
 from cpgjax import config as config_lib
-from cpgjax import fields, io
+from cpgjax import fields, folders
 
-METRICS_COLUMNS = [
-    "experiment", "algorithm", "seed", "generation", "best", "mean", "env_steps", "wall_seconds"
-]  # fmt: skip
 EVAL_KEY_TAG = 2
 """The evaluation key of a run is its first seed's key folded with this (training uses 0, 1)."""
 
@@ -45,18 +43,7 @@ class Curve(NamedTuple):
 
 def write_metrics(folder: Path, curves) -> Path:
     """``metrics.csv`` of the members ``curves`` (anything with :class:`Curve`'s fields)."""
-    rows = []
-    for r in curves:
-        for i, seed in enumerate(r.seeds):
-            for g in range(r.best.shape[1]):
-                rows.append(
-                    [
-                        r.config.experiment, r.config.strategy, seed, g + 1,
-                        f"{r.best[i, g]:.6g}", f"{r.mean[i, g]:.6g}", int(r.env_steps[g]),
-                        f"{r.wall[g]:.3f}",
-                    ]
-                )  # fmt: skip
-    return io.write_csv(folder / "metrics.csv", METRICS_COLUMNS, rows)
+    return folders.RunFolder(folder).write_metrics(curves)
 
 
 def evaluation_key(seed: int):
@@ -70,17 +57,11 @@ def evaluation_key(seed: int):
     return jax.random.fold_in(jax.random.wrap_key_data(raw), EVAL_KEY_TAG)
 
 
-def folders(run: config_lib.RunConfig, out: Path) -> dict[str, Path]:
-    """Each experiment's output folder: ``out`` for one, ``out/<experiment>`` for several."""
-    names = run.experiments
-    return {n: out if len(names) == 1 else out / n for n in names}
-
-
 def write_run(run: config_lib.RunConfig, out: Path, results, train_seconds: float, *,
-              figures: bool = True, echo=print) -> dict[str, dict]:  # fmt: skip
+              figures: bool = True, echo=print) -> dict[str, folders.Summary]:  # fmt: skip
     """Evaluate, write every experiment's folder and print its summary; returns the summaries."""
     summaries = {}
-    for name, folder in folders(run, out).items():
+    for name, folder in folders.experiment_folders(run, out).items():
         mine = [r for r in results if r.config.experiment == name]
         summaries[name] = write_experiment(run, name, folder, mine, train_seconds, figures=figures)
         print_summary(summaries[name], folder, run.execution.window, echo)
@@ -91,46 +72,27 @@ def _protocol_text(p: config_lib.Protocol) -> str:
     return p.describe()
 
 
-def write_experiment(run: config_lib.RunConfig, name: str, folder: Path, results,
-                     train_seconds: float | None, *, figures: bool = True) -> dict:  # fmt: skip
+def write_experiment(
+    run: config_lib.RunConfig, name: str, folder: Path, results, train_seconds: float | None,
+    *, figures: bool = True,
+) -> folders.Summary:  # fmt: skip
     """One experiment's folder (see the module docstring); returns its summary."""
     import jax
 
     from cpgjax import evaluate, experiments, plots, stats
 
     folder.mkdir(parents=True, exist_ok=True)
-    io.write_json(folder / "config.json", config_lib.to_json(run))
-    write_metrics(folder, results)
+    rf = folders.RunFolder(folder)
+    rf.write_config(run)
+    rf.write_metrics(results)
     first = results[0].config
     try:
         description = experiments.get(name).description
     except ValueError:
         description = name
     protocol = first.protocol
-    summary = {
-        "format": config_lib.FORMAT,
-        "run": run.name,
-        "experiment": name,
-        "description": f"{description}; protocol: {_protocol_text(protocol)}",
-        "body": first.body,
-        "backend": run.backend,
-        "backend_reason": run.backend_reason,
-        "device": jax.devices()[0].device_kind,
-        "versions": list(results[0].versions),  # each with the generation it made from
-        "seeds": results[0].seeds,
-        "generations": max(r.config.generations for r in results),
-        "steps": first.steps,
-        "cpg_sets": list(first.cpg_sets),
-        "noise_sigma": first.noise_sigma,
-        # the run's wall time over every session that trained it, and this session's share
-        # (None: a study, which trains many runs in one program)
-        "train_seconds": float(results[0].wall[-1]) if len(results[0].wall) else 0.0,
-        "train_seconds_this_session": train_seconds,
-        "protocol": fields.to_dict(protocol),
-        "protocol_text": _protocol_text(protocol),
-        "algorithms": {},
-    }
     key = evaluation_key(run.seed)
+    algorithms = {}
     for r in results:
         c = r.config
         ec = c.eval_config
@@ -140,20 +102,43 @@ def write_experiment(run: config_lib.RunConfig, name: str, folder: Path, results
         arrays = {"theta": r.best_params, "seeds": np.asarray(r.seeds), "weights": un.weights}
         if un.centres is not None:
             arrays["centres"] = un.centres
-        io.write_npz(folder / f"best_params_{c.strategy}.npz", **arrays)
+        rf.write_params(c.strategy, **arrays)
         final = plots.rolling_mean(r.best, run.execution.window)[:, -1]
-        summary["algorithms"][c.strategy] = {
-            "settings": fields.to_dict(c.settings),
-            "learn_centres": c.learn_centres,
-            "generations": c.generations,
-            "final_best_rolling_mean": dict(stats.summary(final), per_seed=final.tolist()),
-            "final_generation_best": r.best[:, -1].tolist(),
-            "wall_seconds": float(r.wall[-1]) if len(r.wall) else 0.0,
-            "env_steps_per_seed": int(r.env_steps[-1]),
-            "evaluation": rows,
-        }
+        algorithms[c.strategy] = folders.StrategySummary(
+            settings=fields.to_dict(c.settings),
+            learn_centres=c.learn_centres,
+            generations=c.generations,
+            final_best_rolling_mean=dict(stats.summary(final), per_seed=final.tolist()),
+            final_generation_best=r.best[:, -1].tolist(),
+            wall_seconds=float(r.wall[-1]) if len(r.wall) else 0.0,
+            env_steps_per_seed=int(r.env_steps[-1]),
+            evaluation=rows,
+        )
+    summary = folders.Summary(
+        format=config_lib.FORMAT,
+        run=run.name,
+        experiment=name,
+        description=f"{description}; protocol: {_protocol_text(protocol)}",
+        body=first.body,
+        backend=run.backend,
+        backend_reason=run.backend_reason,
+        device=jax.devices()[0].device_kind,
+        versions=list(results[0].versions),  # each with the generation it made from
+        seeds=list(results[0].seeds),
+        generations=max(r.config.generations for r in results),
+        steps=first.steps,
+        cpg_sets=list(first.cpg_sets),
+        noise_sigma=first.noise_sigma,
+        # the run's wall time over every session that trained it, and this session's share
+        # (None: a study, which trains many runs in one program)
+        train_seconds=float(results[0].wall[-1]) if len(results[0].wall) else 0.0,
+        train_seconds_this_session=train_seconds,
+        protocol=fields.to_dict(protocol),
+        protocol_text=_protocol_text(protocol),
+        algorithms=algorithms,
+    )
     if figures:
-        summary["figure"] = "reward_curve.png"
+        summary = dataclasses.replace(summary, figure="reward_curve.png")
         try:
             plots.reward_curve(
                 folder / "reward_curve.png",
@@ -162,31 +147,32 @@ def write_experiment(run: config_lib.RunConfig, name: str, folder: Path, results
                 window=run.execution.window,
             )
         except OSError:
-            io.write_json(folder / "summary.json", dict(summary, figure=None))
+            rf.write_summary(dataclasses.replace(summary, figure=None))
             raise
-    io.write_json(folder / "summary.json", summary)
+    rf.write_summary(summary)
     return summary
 
 
-def print_summary(summary: dict, folder: Path, window: int, echo=print) -> None:
+def print_summary(summary: folders.Summary, folder: Path, window: int, echo=print) -> None:
     """The evaluation table and final rewards of one experiment, and where the files are."""
+    rf = folders.RunFolder(folder)
     echo("")
-    echo(f"== {summary['experiment']} ({summary['protocol_text']})")
+    echo(f"== {summary.experiment} ({summary.protocol_text})")
     echo(f"{'algorithm':10} {'CPG set':8} {'noise':>5} {'return':>9} {'velocity m/s':>13}")
-    for a, s in summary["algorithms"].items():
-        for row in s["evaluation"]:
+    for a, s in summary.algorithms.items():
+        for row in s.evaluation:
             echo(
                 f"{a:10} {row['cpg_set']:8} {row['noise_sigma']:5.2f} {row['mean_return']:9.1f} "
                 f"{row['mean_velocity']:13.2f}"
             )
     echo("")
-    for a, s in summary["algorithms"].items():
-        f = s["final_best_rolling_mean"]
+    for a, s in summary.algorithms.items():
+        f = s.final_best_rolling_mean
         echo(
             f"{a}: final best (rolling mean {window}) {f['mean']:.1f} ± {f['ci95']:.1f} "
             f"(95% CI over {f['n']} seeds)"
         )
-    if summary.get("figure"):
-        echo(f"figure:  {folder / summary['figure']}")
-    echo(f"metrics: {folder / 'metrics.csv'}")
-    echo(f"summary: {folder / 'summary.json'}")
+    if summary.figure:
+        echo(f"figure:  {folder / summary.figure}")
+    echo(f"metrics: {rf.metrics_file}")
+    echo(f"summary: {rf.summary_file}")

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import numpy as np
 
+from cpgjax import folders as folders_lib
 from cpgjax import outputs
 
 
@@ -70,7 +71,7 @@ def metrics_csv(folders: list[dict[str, Path]]) -> Callable:
                 for i, m in enumerate(e.members)
                 if m.experiment == name
             ]
-            outputs.write_metrics(folder, curves)
+            folders_lib.RunFolder(folder).write_metrics(curves)
 
     return call
 

@@ -56,13 +56,14 @@ def headless_gl() -> str | None:
 
 def load_policy(run_dir: Path, strategy: str, seed_index: int):
     """``(theta [D], member)`` of a run's best policy; ``member``: its :class:`TrainConfig`."""
-    from cpgjax import fields, folders, io
+    from cpgjax import fields, folders
 
-    for p in (run_dir / "config.json", run_dir / f"best_params_{strategy}.npz"):
+    rf = folders.RunFolder(run_dir)
+    for p in (rf.config_file, rf.params_file(strategy)):
         if not p.exists():
             raise ValueError(f"{p} does not exist; expected a finished cpgjax run folder")
-    config = folders.load_saved(run_dir)
-    experiment = run_dir.name if len(config.experiments) > 1 else config.experiments[0]
+    config = rf.config()
+    experiment = rf.experiment(config)
     member = next(
         (m for m in config.members if m.strategy == strategy and m.experiment == experiment),
         None,
@@ -71,10 +72,7 @@ def load_policy(run_dir: Path, strategy: str, seed_index: int):
         raise ValueError(
             f"{run_dir} holds no {strategy} run; it trains {', '.join(config.strategies)}"
         )
-    params = run_dir / f"best_params_{strategy}.npz"
-    thetas = io.read_npz(params, ("theta",))["theta"]
-    if thetas.ndim != 2 or thetas.shape[0] < 1 or not np.issubdtype(thetas.dtype, np.floating):
-        raise io.BadFile(f"{params}: theta has shape {thetas.shape}; expected [seeds, D]")
+    thetas = rf.policy(strategy)
     fields.check_range("--seed-index", seed_index, low=0, high=len(thetas) - 1)
     return thetas[seed_index], member
 

@@ -34,15 +34,13 @@ from cpgjax import claims, interrupts
 FIGURE = {"nominal_fixed": "fig5a", "nominal": "fig5b", "alternating": "fig6",
           "alternating_noisy": "fig7"}  # fmt: skip
 SWEEP = (0.0, 0.025, 0.05, 0.1, 0.2)
-METRICS = {"experiment": str, "algorithm": str, "seed": int, "generation": int, "best": float,
-           "mean": float, "env_steps": int, "wall_seconds": float}  # fmt: skip
 
 
 @dataclasses.dataclass
 class Record:
     """One run folder as the report reads it."""
 
-    folder: Path
+    folder: Path  # its RunFolder's path
     label: str
     run: object  # its cpgjax.config.RunConfig
     experiment: str
@@ -50,7 +48,7 @@ class Record:
     best: dict  # strategy -> best [S, G]
     env_steps: dict  # strategy -> [G]
     wall: np.ndarray  # [G]
-    summary: dict | None
+    summary: object | None  # its cpgjax.folders.Summary, once finished
 
     @property
     def body(self) -> str:
@@ -60,25 +58,9 @@ class Record:
     def versions(self) -> str:
         """The versions that made the run, from its summary or newest checkpoint
         (``mujoco 4.0.1 to generation 410, then mujoco 4.1.0``)."""
-        from cpgjax import checkpoints, versions
+        from cpgjax import folders, versions
 
-        recs = (self.summary or {}).get("versions")
-        if recs is None and (self.folder / "checkpoints").is_dir():
-            for step in checkpoints.steps(self.folder / "checkpoints"):
-                try:
-                    recs = checkpoints.read_meta(self.folder / "checkpoints", step).get("versions")
-                except Exception:  # a damaged step (orbax raises many types): an older one
-                    continue
-                break
-        recs = [r for r in recs or [] if isinstance(r, dict)]
-        if not recs:
-            return "unrecorded"
-        first = recs[0].get("from_generation", 0)
-        out = [] if first == 0 else [f"unrecorded to generation {first}"]
-        for r in recs:
-            g = r.get("from_generation", 0)
-            out.append(("" if g == 0 else f"from {g}: ") + versions.short(r))
-        return "; ".join(out)
+        return versions.describe(folders.RunFolder(self.folder).versions())
 
     @property
     def protocol(self):
@@ -106,88 +88,23 @@ class Record:
         return plots.rolling_mean(self.best[strategy], self.window)[:, -1]
 
 
-def load_metrics(path: Path) -> tuple[dict, dict, np.ndarray]:
-    """``({strategy: best[S, G]}, {strategy: env_steps[G]}, wall[G])`` of a metrics.csv
-    (strict: a missing, repeated or out-of-order generation is a BadFile)."""
-    from cpgjax import io
-
-    cols = io.read_csv(path, METRICS)
-    per: dict[str, dict[int, dict[int, tuple]]] = {}
-    for i, (alg, seed, g) in enumerate(
-        zip(cols["algorithm"], cols["seed"], cols["generation"], strict=True)
-    ):
-        rows = per.setdefault(alg, {}).setdefault(seed, {})
-        if g in rows:
-            raise io.BadFile(f"{path} line {i + 2}: {alg} seed {seed} generation {g} appears twice")
-        rows[g] = (cols["best"][i], cols["env_steps"][i], cols["wall_seconds"][i])
-    best, steps, wall = {}, {}, np.zeros(0)
-    for alg, seeds in per.items():
-        lengths = {len(v) for v in seeds.values()}
-        for seed, v in seeds.items():
-            if sorted(v) != list(range(1, len(v) + 1)) or len(lengths) != 1:
-                raise io.BadFile(
-                    f"{path}: {alg} seed {seed} has generations {min(v)}..{max(v)} of "
-                    f"{max(lengths)}; expected 1..{max(lengths)} for every seed"
-                )
-        ordered = [v for _, v in sorted(seeds.items())]
-        best[alg] = np.array([[r[g][0] for g in sorted(r)] for r in ordered])
-        steps[alg] = np.array([ordered[0][g][1] for g in sorted(ordered[0])])
-        w = np.array([ordered[0][g][2] for g in sorted(ordered[0])])
-        wall = w if len(w) > len(wall) else wall
-    return best, steps, wall
-
-
-def read_summary(path: Path) -> dict:
-    """A summary.json, checked for what the report reads (BadFile naming what is wrong)."""
-    from cpgjax import io
-
-    s = io.read_json(path)
-    algs = s.get("algorithms") if isinstance(s, dict) else None
-    if not isinstance(algs, dict) or not all(isinstance(a, dict) for a in algs.values()):
-        raise io.BadFile(f"{path}: 'algorithms' is not an object of strategies")
-    for name, a in algs.items():
-        rows = a.get("evaluation")
-        if not isinstance(rows, list) or not all(isinstance(r, dict) for r in rows):
-            raise io.BadFile(f"{path}: algorithms.{name}.evaluation is not a list of rows")
-        for r in rows:
-            for k in ("cpg_set", "noise_sigma", "mean_return", "mean_velocity"):
-                v = r.get(k)
-                ok = (
-                    isinstance(v, str)
-                    if k == "cpg_set"
-                    else v is None or isinstance(v, int | float)
-                )
-                if not ok:
-                    raise io.BadFile(f"{path}: algorithms.{name}.evaluation {k}={v!r} is not valid")
-    if not isinstance(s.get("device", ""), str):
-        raise io.BadFile(f"{path}: device={s.get('device')!r} is not a string")
-    return s
-
-
 def discover(paths: list[Path]) -> list[Record]:
-    """Every run folder under ``paths`` (metrics.csv beside a config.json), sorted by path."""
+    """Every run folder under ``paths`` (:func:`cpgjax.folders.find`), sorted by path."""
     from cpgjax import folders, io
 
-    found = sorted(
-        {(p.parent, Path(path)) for path in paths for p in Path(path).rglob("metrics.csv")}
-    )
     records = []
-    for folder, root in found:
-        if not (folder / "config.json").exists() or "checkpoints" in folder.parts:
-            continue
-        run = folders.load_saved(folder)
-        experiment = folder.name if len(run.experiments) > 1 else run.experiments[0]
+    for rf, root in folders.find(paths):
+        run = rf.config()
+        experiment = rf.experiment(run)
         members = tuple(m for m in run.members if m.experiment == experiment)
         if not members:
-            raise io.BadFile(f"{folder}/config.json has no member of experiment {experiment!r}")
-        best, steps, wall = load_metrics(folder / "metrics.csv")
-        summary = (
-            read_summary(folder / "summary.json") if (folder / "summary.json").exists() else None
-        )
+            raise io.BadFile(f"{rf.config_file} has no member of experiment {experiment!r}")
+        m = rf.metrics()
         # named from the path it was found under (with that path's name when several)
-        rel = os.path.relpath(folder, root.parent if len(paths) > 1 else root)
-        label = folder.name if rel == "." else rel
-        records.append(Record(folder, label, run, experiment, members, best, steps, wall, summary))
+        rel = os.path.relpath(rf.path, root.parent if len(paths) > 1 else root)
+        label = rf.path.name if rel == "." else rel
+        records.append(Record(rf.path, label, run, experiment, members, m.best, m.env_steps,
+                              m.wall, rf.summary()))  # fmt: skip
     return records
 
 
@@ -258,8 +175,8 @@ def speeds_table(records: list[Record]) -> list[str]:
     for r in records:
         if r.summary is None or not r.experiment.startswith("alternating"):
             continue
-        for s, a in r.summary["algorithms"].items():
-            for row in a["evaluation"]:
+        for s, a in r.summary.algorithms.items():
+            for row in a.evaluation:
                 lines.append(
                     f"| {r.reading} | {s} | {row['cpg_set']} | {_num(row['noise_sigma'], '.2f')} | "
                     f"{_num(row['mean_return'])} | {_num(row['mean_velocity'], '.2f')} |"
@@ -317,7 +234,7 @@ def speed_table(records: list[Record]) -> list[str]:
             / r.members[0].steps
         )
         rate = sum(s[-1] for s in r.env_steps.values()) * seeds / r.wall[-1]
-        device = r.summary.get("device", "?")
+        device = r.summary.device
         cells = [f"`{r.label}`", r.run.backend, device, seeds, f"{episodes:.0f}",
                  f"{per_gen:.2f}", f"{rate:,.0f}"]  # fmt: skip
         lines.append("| " + " | ".join(map(str, cells)) + " |")
@@ -370,7 +287,7 @@ def noise_sweep(records: list[Record], levels=SWEEP, episodes: int = 5) -> dict:
 
     import jax
 
-    from cpgjax import evaluate, io
+    from cpgjax import evaluate, folders
 
     res = {}
     for r in records:
@@ -380,13 +297,13 @@ def noise_sweep(records: list[Record], levels=SWEEP, episodes: int = 5) -> dict:
             or r.body != "half_cheetah"
         ):
             continue
+        rf = folders.RunFolder(r.folder)
         for m in r.members:
-            p = r.folder / f"best_params_{m.strategy}.npz"
-            if not p.exists():
+            if not rf.params_file(m.strategy).exists():
                 continue
             interrupts.check()
             ec = dc.replace(m.eval_config, backend="mujoco")
-            theta = jax.numpy.asarray(io.read_npz(p, ("theta",))["theta"])
+            theta = jax.numpy.asarray(rf.policy(m.strategy))
             key = jax.random.key(7)
             rows = evaluate.assess(ec, theta, key, episodes=episodes, noise_levels=levels)
             res[f"{r.label}/{m.strategy}"] = {
@@ -403,11 +320,11 @@ def noise_sweep(records: list[Record], levels=SWEEP, episodes: int = 5) -> dict:
 
 def gaits(records: list[Record], out: Path) -> dict[str, Path]:
     """Fig. 4 and each other body's gait: seed 0's EA policy rendered through Gymnasium."""
-    from cpgjax import replay
+    from cpgjax import folders, replay
 
     chosen: dict[str, Record] = {}
     for r in records:
-        if r.summary is not None and (r.folder / "best_params_ea.npz").exists():
+        if r.summary is not None and folders.RunFolder(r.folder).params_file("ea").exists():
             if r.body not in chosen or r.experiment == "alternating_noisy":
                 chosen[r.body] = r
     written = {}
@@ -492,7 +409,7 @@ def write(
         m = r.members[0]
         done = f"{s.shape[1]} of {m.generations}"
         cells = [f"`{r.label}`", r.protocol.describe(), s.shape[0], done, m.steps, r.run.backend,
-                 (r.summary or {}).get("device", "—"), r.versions]  # fmt: skip
+                 r.summary.device if r.summary else "—", r.versions]  # fmt: skip
         lines.append("| " + " | ".join(map(str, cells)) + " |")
     return io.write_text(markdown, "\n".join(lines) + "\n")
 
@@ -510,15 +427,16 @@ def main(argv=None) -> int:
     ap.add_argument("--no-sweep", action="store_true", help="skip the noise-robustness sweep")
     ap.add_argument("--no-render", action="store_true", help="skip rendering the gaits")
     args = ap.parse_args(argv)
-    from cpgjax import io, replay
+    from cpgjax import folders, io, replay
 
     def body() -> int:
         missing = [p for p in args.paths if not p.exists()]
         if missing:
             raise io.BadFile(f"{missing[0]} does not exist")
-        if not any(any(p.rglob("metrics.csv")) for p in args.paths):
+        if not folders.find(args.paths):
             where = ", ".join(map(str, args.paths))
-            raise io.BadFile(f"no run folders under {where} (no metrics.csv)")
+            raise io.BadFile(f"no run folders under {where} (no {folders.METRICS_FILE} beside a "
+                             f"{folders.CONFIG_FILE})")  # fmt: skip
         if not args.no_render:
             replay.headless_gl()
         out = args.out or args.paths[0] / "report"

@@ -119,7 +119,7 @@ def _check_memory(run) -> None:
     )
     steps = run.members[0].steps
     per_seed = sum(trainer.build_algorithm(m).evaluations_per_step for m in run.members)
-    per_eval = run.seeds * len(cpg.SET_NAMES) * len(run.members)
+    per_eval = run.seeds * len(cpg.SET_NAMES)  # one member's episodes at a time (outputs)
     for flag, value, per_unit, what in (
         ("--seeds", run.seeds, per_seed, "episodes per generation"),
         ("--eval-episodes", run.execution.eval_episodes, per_eval, "evaluation episodes"),
@@ -194,24 +194,26 @@ def _main(argv) -> int:
 
 def _train(args, run, out: Path, main: bool) -> int:
     """Train the checked run into ``out`` (its writer's lock held), write its outputs."""
-    from cpgjax import checkpoints, distributed, folders, io, outputs, progress, report, runner
+    from cpgjax import checkpoints, distributed, folders, outputs, progress, report, runner
     from cpgjax import config as config_lib
 
     distributed.barrier("prepared")
     if main:
         _print_header(run)
 
+    folder = folders.RunFolder(out)
+
     def write_config() -> None:  # once the checkpoint is verified: a refused resume changes nothing
         if main:
-            io.write_json(out / folders.CONFIG_FILE, config_lib.to_json(run))
+            folder.write_config(run)
 
     deadline = None if args.budget_minutes is None else time.monotonic() + 60 * args.budget_minutes
-    member_folders = outputs.folders(run, out)
+    member_folders = folders.experiment_folders(run, out)
     fns = [progress.console(enabled=not args.quiet), progress.metrics_csv([member_folders])]
     if run.execution.tensorboard:
         fns.append(progress.tensorboard(out / "tensorboard"))
     resume = args.resume
-    if resume and not checkpoints.steps(out / "checkpoints"):
+    if resume and not checkpoints.steps(folder.checkpoints):
         done = _finished(run, out)
         if done is not None:  # say why it trains again, not only that there is no checkpoint
             resume = False
@@ -226,7 +228,7 @@ def _train(args, run, out: Path, main: bool) -> int:
     results = runner.run_group(
         run.members,
         run.seed_list,
-        out / "checkpoints",
+        folder.checkpoints,
         execution=run.execution,
         resume=resume,
         progress_fn=progress.combine(*fns),
@@ -249,17 +251,13 @@ def _train(args, run, out: Path, main: bool) -> int:
 
 
 def _finished(run, out: Path) -> int | None:
-    """The generations of the finished run in ``out`` (every experiment's summary.json says
-    so), or None."""
-    from cpgjax import io, outputs
+    """The generations of the finished run in ``out`` (every experiment's folder is
+    finished, :meth:`cpgjax.folders.RunFolder.finished_generations`), or None."""
+    from cpgjax import folders
 
-    done = []
-    for folder in outputs.folders(run, out).values():
-        try:
-            done.append(int(io.read_json(folder / "summary.json")["generations"]))
-        except (io.BadFile, KeyError, TypeError, ValueError):
-            return None
-    return min(done) if done else None
+    found = folders.experiment_folders(run, out).values()
+    done = [folders.RunFolder(f).finished_generations() for f in found]
+    return None if not done or None in done else min(done)
 
 
 def _signal_after_training(report_of: Path | None) -> int:
@@ -295,12 +293,12 @@ def _print_header(run) -> None:
 def main(argv=None) -> int:
     """Entry point; returns the exit code."""
     interrupts.install()
-    from cpgjax import cli, fields, io
+    from cpgjax import fields, io
     from cpgjax.runner import Interrupted, RunError
 
     try:
         return _main(argv)
-    except (cli.UsageError, RunError, fields.ConfigError, ValueError, io.BadFile) as e:
+    except (RunError, fields.ConfigError, ValueError) as e:  # io.UsageError, io.BadFile too
         print(f"cpgjax.run: error: {e}", file=sys.stderr)
         return 2
     except OSError as e:  # a folder or file the run cannot write (disk full, permissions)

@@ -61,6 +61,27 @@ class Planned:
         return self.status != "finished" and self.same_as is None
 
     @property
+    def key(self) -> tuple[str, str]:
+        return self.study, self.run.name
+
+    @property
+    def worlds(self) -> int:
+        """Episodes per generation, all seeds and strategies: the width of its physics calls."""
+        from cpgjax import trainer
+
+        per = sum(trainer.build_algorithm(m).evaluations_per_step for m in self.config.members)
+        return per * self.config.seeds
+
+    def job(self, engines: tuple[str, ...]):
+        """What :mod:`cpgjax.costs` needs of it (``engines``: where it may train)."""
+        from cpgjax import costs
+
+        m = self.config.members[0]
+        left = self.env_steps if self.to_train else 0
+        gens = max(x.generations for x in self.config.members) - self.done if left else 0
+        return costs.Job(self.key, (m.body, m.steps), left, gens, self.worlds, engines)
+
+    @property
     def env_steps(self) -> int:
         """Env steps left to train (all seeds, all strategies)."""
         from cpgjax import runner, trainer
@@ -105,7 +126,10 @@ def plan(
 
     root = out / scale_name(study.name, seeds, generations, steps, seed)
     runs = [
-        r for r in study.runs if (not only or r.name in only) and (not body or r.body() == body)
+        r
+        for r in study.runs
+        if (not only or r.name in only or f"{study.name}/{r.name}" in only)
+        and (not body or r.body() == body)
     ]
     planned = []
     for r in runs:
@@ -122,8 +146,9 @@ def plan(
         )  # fmt: skip
         folder = root / engine / r.name
         status, done = "new", 0
-        if (folder / "config.json").exists():
-            saved = folders.load_saved(folder)
+        rf = folders.RunFolder(folder)
+        if rf.has_config():
+            saved = rf.config()
             if saved.legacy_fingerprint is not None:  # a first-format run keeps its numerics
                 cfg = dataclasses.replace(cfg, members=tuple(
                     dataclasses.replace(m, network=s.network)
@@ -136,23 +161,11 @@ def plan(
                     "another --out"
                 )
             cfg = dataclasses.replace(cfg, legacy_fingerprint=saved.legacy_fingerprint)
-            done = _generations_done(folder)
-            finished = (folder / "summary.json").exists() and done >= members[0].generations
+            done = rf.generations_done()
+            finished = rf.finished(members[0].generations)
             status = "finished" if finished else (f"unfinished at {done}" if done else "new")
         planned.append(Planned(r, cfg, folder, status, done, study.name))
     return planned
-
-
-def _generations_done(folder: Path) -> int:
-    from cpgjax import checkpoints, io, outputs
-
-    found = checkpoints.steps(folder / "checkpoints")
-    if found:
-        return found[0]
-    if (folder / "metrics.csv").exists():
-        cols = io.read_csv(folder / "metrics.csv", dict.fromkeys(outputs.METRICS_COLUMNS, str))
-        return max((int(g) for g in cols["generation"]), default=0)
-    return 0
 
 
 CAMPAIGN = ("paper", "strategies", "bodies", "readings", "noise")
@@ -193,22 +206,68 @@ def share_identical(planned: list[Planned]) -> list[Planned]:
     return planned
 
 
-def measured_rate(out: Path, backend: str) -> float | None:
-    """Env steps per second of the finished runs of this backend under ``out`` (their
-    summary.json: every strategy's env steps over the run's wall time), or None."""
-    from cpgjax import io
+def started(p: Planned, by_folder: dict[Path, Planned]) -> bool:
+    """Whether ``p`` (or the run that trains it for it) has trained on its engine."""
+    if p.same_as is not None and p.same_as in by_folder:
+        return started(by_folder[p.same_as], by_folder)
+    return p.status == "finished" or p.done > 0
 
-    rates = []
-    for path in out.glob(f"*/{backend}/*/summary.json"):
-        try:
-            s = io.read_json(path)
-            algs = s["algorithms"].values()  # trained together: one wall time for all
-            wall = max(a.get("wall_seconds") or 0 for a in algs)
-            if wall > 0:
-                rates.append(len(s["seeds"]) * sum(a["env_steps_per_seed"] for a in algs) / wall)
-        except (KeyError, TypeError, ValueError):
-            continue
-    return None if not rates else float(sum(rates) / len(rates))
+
+def choose_engines(gpu_plan: list[Planned], cpu_plan: list[Planned], gpu: str,
+                   rates: dict) -> list[Planned]:  # fmt: skip
+    """Each run once, on the GPU engine ``gpu`` or the C engine (``cpu_plan``: the same runs
+    planned for ``mujoco``): a run refused by the GPU engine or started on one engine stays
+    there; the others are split by :func:`cpgjax.costs.split` so that both finish at about
+    the same time (``rates``: the C engine's rate per body); a run trained by another
+    study's identical run goes with it."""
+    from cpgjax import costs
+
+    folders_of = {p.folder: p for p in gpu_plan + cpu_plan}
+    pairs = list(zip(gpu_plan, cpu_plan, strict=True))
+    allowed = {}
+    for g, c in pairs:
+        if g.config.backend != gpu or (started(c, folders_of) and not started(g, folders_of)):
+            allowed[g.key] = ("mujoco",)
+        elif started(g, folders_of):
+            allowed[g.key] = (gpu,)
+        else:
+            allowed[g.key] = (gpu, "mujoco")
+    jobs = [c.job(allowed[c.key]) if allowed[c.key] == ("mujoco",) else g.job(allowed[g.key])
+            for g, c in pairs]  # fmt: skip
+    rate = _c_rate(cpu_plan, rates)
+    where = costs.split([j for j in jobs if j.env_steps], gpu, rate)
+    chosen = {g.key: c if where.get(g.key, allowed[g.key][0]) == "mujoco" else g for g, c in pairs}
+    kept = {p.folder for p in chosen.values()}
+    for g, c in pairs:  # a twin follows the run that trains it
+        p = chosen[g.key]
+        if p.same_as is not None and p.same_as not in kept:
+            chosen[g.key] = c if p is g else g
+    return [chosen[g.key] for g, _ in pairs]
+
+
+def _c_rate(planned: list[Planned], rates: dict) -> float:
+    """One C-engine rate for a mix of bodies: the env-step-weighted harmonic mean."""
+    steps = {}
+    for p in planned:
+        if p.to_train:
+            body = p.config.members[0].body
+            steps[body] = steps.get(body, 0) + p.env_steps
+    if not steps:
+        return next(iter(rates.values())).env_steps_per_s if rates else 1.0
+    seconds = sum(n / rates[b].env_steps_per_s for b, n in steps.items())
+    return sum(steps.values()) / max(seconds, 1e-9)
+
+
+def c_rates(planned: list[Planned], threads: int | None = None) -> dict:
+    """The C engine's rate for each body it trains in ``planned``, probed here at the width
+    of that body's program (:func:`cpgjax.costs.c_engine_rate`)."""
+    from cpgjax import costs
+
+    width: dict[str, int] = {}
+    for p in planned:
+        body = p.config.members[0].body
+        width[body] = width.get(body, 0) + (p.worlds if p.to_train else 0)
+    return {b: costs.c_engine_rate(b, max(w, 1), threads) for b, w in width.items()}
 
 
 # -- training -----------------------------------------------------------------------------
@@ -222,8 +281,7 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
     :class:`cpgjax.runner.Interrupted` when the budget or a signal stops it (checkpoints
     written).
     """
-    from cpgjax import config as config_lib
-    from cpgjax import io, outputs, progress, runner
+    from cpgjax import folders, outputs, progress, runner
 
     todo = [p for p in planned if p.to_train]
     deadline = None if budget_minutes is None else time.monotonic() + 60 * budget_minutes
@@ -243,13 +301,15 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
         )
         locks = _lock_all([p.folder for p in group])  # one writer per run folder
         for p in group:
-            if not (p.folder / "checkpoints").exists() and p.status == "new":
+            rf = folders.RunFolder(p.folder)
+            if not rf.checkpoints.exists() and p.status == "new":
                 _clear(p.folder)
-            io.write_json(p.folder / "config.json", config_lib.to_json(p.config))
+            rf.write_config(p.config)
         parts = [
-            runner.Part(p.folder / "checkpoints", p.config.members, p.config.legacy_fingerprint)
+            runner.Part(folders.RunFolder(p.folder).checkpoints, p.config.members,
+                        p.config.legacy_fingerprint)
             for p in group
-        ]
+        ]  # fmt: skip
 
         def done(i: int, results, group=group) -> None:
             nonlocal finished
@@ -264,7 +324,7 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
 
         fns = [
             progress.console(f"{body}: {len(group)} runs", enabled=not quiet),
-            progress.metrics_csv([outputs.folders(p.config, p.folder) for p in group]),
+            progress.metrics_csv([folders.experiment_folders(p.config, p.folder) for p in group]),
         ]
         try:
             runner.run_parts(
@@ -285,18 +345,18 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
 
 
 def _lock_all(paths: list[Path]) -> list:
-    """The writer's lock of every folder (ValueError naming the holder where another
+    """The writer's lock of every folder (a UsageError naming the holder where another
     process writes one; the locks taken so far are released)."""
-    from cpgjax import cli, folders
+    from cpgjax import folders
 
     locks = []
     try:
         for path in paths:
             locks.append(folders.writer_lock(path, "cpgjax.study"))
-    except cli.UsageError as e:
+    except BaseException:
         for lock in locks:
             lock.release()
-        raise ValueError(str(e)) from None
+        raise
     return locks
 
 
@@ -305,7 +365,7 @@ def _clear(folder: Path) -> None:
     from cpgjax import folders
 
     for p in folder.iterdir():
-        if p.name not in ("checkpoints", folders.LOCK_FILE):
+        if p.name not in (folders.CHECKPOINTS, folders.LOCK_FILE):
             p.unlink() if p.is_file() else shutil.rmtree(p)
 
 
@@ -332,7 +392,16 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--backend", choices=list(physics.BACKENDS), default="auto", help="default: auto"
     )
-    p.add_argument("--only", default=None, help="comma-separated run names of the study")
+    p.add_argument(
+        "--engines", default=None,
+        help="GPU,mujoco (e.g. warp,mujoco): split the runs between a GPU engine and the C "
+        "engine on this host's cores so that both finish at about the same time, and train "
+        "both at once (see --list)",
+    )  # fmt: skip
+    p.add_argument(
+        "--only", default=None,
+        help="comma-separated run names of the study (STUDY/RUN: that study's run only)",
+    )  # fmt: skip
     p.add_argument("--body", default=None, help="train only the runs of this body")
     p.add_argument("--generations", type=int, default=None, help="scaled down: generations per run")
     p.add_argument("--steps", type=int, default=None, help="scaled down: episode length")
@@ -375,24 +444,63 @@ def _check(args) -> None:
         )
 
 
-def list_runs(planned: list[Planned], rates: dict[str, tuple[float, bool]], echo=print) -> None:
+def projections(planned: list[Planned], rates: dict, engines=()) -> tuple[dict, dict]:
+    """``({run key: seconds}, {engine: (seconds, where the figure comes from)})``: each run's
+    projected time here and each engine's (its programs one after another); ``rates``: the C
+    engine's :class:`cpgjax.costs.Rate` per body; ``engines``: also these, with no run)."""
+    from cpgjax import costs
+
+    per_run, per_engine = {}, {}
+    for engine in dict.fromkeys([*engines, *(p.config.backend for p in planned)]):
+        mine = [p for p in planned if p.config.backend == engine]
+        jobs = {p.key: p.job((engine,)) for p in mine}
+        if engine == "mujoco":
+            for p in mine:
+                per_run[p.key] = (
+                    jobs[p.key].env_steps / rates[p.config.members[0].body].env_steps_per_s
+                )
+            used = {p.config.members[0].body for p in mine if p.to_train} or set(rates)
+            source = ", ".join(f"{b} {rates[b].env_steps_per_s:,.0f}" for b in sorted(used))
+            source += f" env steps/s, {costs.C_ENGINE_SOURCE}"
+        elif engine == "warp":
+            width: dict[tuple, int] = {}
+            for j in jobs.values():
+                width[j.program] = width.get(j.program, 0) + j.worlds
+            for k, j in jobs.items():
+                per_run[k] = costs.warp_seconds(j.generations, j.program[1], width[j.program])
+            source = costs.warp_source()
+        else:
+            rate = THROUGHPUT[engine]
+            for k, j in jobs.items():
+                per_run[k] = j.env_steps / rate
+            source = f"at {rate:,} env steps/s, assumed (benchmarks/README.md; not measured here)"
+        total = costs.engine_seconds(list(jobs.values()), engine, 1.0) if engine == "warp" else (
+            sum(per_run[p.key] for p in mine))  # fmt: skip
+        per_engine[engine] = (total, source)
+    return per_run, per_engine
+
+
+def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> None:
     """The table of ``--list``: every run with its study, engine, status and size, then the
-    env steps and projected time per engine (``rates``: engine -> (env steps/s, measured))."""
+    env steps and projected time per engine (and ``engines``'s) and where its figure comes
+    from."""
+    per_run, per_engine = projections(planned, rates, engines)
     echo(f"{'study':11} {'run':28} {'engine':7} {'status':26} {'env steps left':>15} "
          f"{'time here':>10}")  # fmt: skip
-    per: dict[str, int] = {}
+    steps: dict[str, int] = {}
     for p in planned:
         n = p.env_steps if p.to_train else 0
         engine = p.config.backend
-        per[engine] = per.get(engine, 0) + n
+        steps[engine] = steps.get(engine, 0) + n
         status = p.status if len(p.status) <= 26 else p.status[:23] + "..."
         echo(f"{p.study:11} {p.run.name:28} {engine:7} {status:26} {n:15,} "
-             f"{_hours(n / rates[engine][0]):>10}")  # fmt: skip
-    for engine, n in per.items():
-        rate, measured = rates[engine]
-        how = "measured here" if measured else "assumed (nothing measured in this folder yet)"
-        echo(f"{'all':11} {'':28} {engine:7} {'':26} {n:15,} {_hours(n / rate):>10}"
-             f"   at {rate:,.0f} env steps/s, {how}")  # fmt: skip
+             f"{_hours(per_run[p.key]):>10}")  # fmt: skip
+    for engine, (seconds, source) in per_engine.items():
+        n = steps.get(engine, 0)
+        echo(f"{'all':11} {'':28} {engine:7} {'':26} {n:15,} {_hours(seconds):>10}")
+        echo(f"  {engine}: {source}")
+    if len(per_engine) > 1:
+        echo(f"  both engines at once: about {_hours(max(t for t, _ in per_engine.values()))}")
     echo(
         "(the runs of one body and episode length train together, across studies; on a GPU "
         "the wall time is about the longest run's)"
@@ -418,29 +526,44 @@ def _main(args: argparse.Namespace) -> int:
     names = study_names(args.study)
     studies = [experiments.study(n) for n in names]
     only = set(args.only.split(",")) if args.only else None
-    runs = {r.name for st in studies for r in st.runs}
+    runs = {r.name for st in studies for r in st.runs} | {
+        f"{st.name}/{r.name}" for st in studies for r in st.runs
+    }
     unknown = sorted(only - runs) if only else []
     if unknown:
+        allowed = sorted({r.name for st in studies for r in st.runs})
         raise ValueError(f"--only: {args.study} has no run {unknown[0]!r}; allowed: "
-                         f"{', '.join(sorted(runs))}")  # fmt: skip
-    backend, reason = physics.resolve(args.backend)
-    planned = []
-    for st in studies:
-        planned += plan(
-            st, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
-            generations=args.generations, steps=args.steps, only=only, body=args.body,
-            auto=args.backend == "auto", warp_deterministic=args.warp_deterministic,
-        )  # fmt: skip
-    planned = share_identical(planned)
+                         f"{', '.join(allowed)} (or STUDY/RUN)")  # fmt: skip
+    gpu = _gpu_engine(args)
+    if args.backend != "auto" and gpu:
+        raise ValueError(f"--engines {args.engines} and --backend {args.backend}: pass one")
+
+    def plan_all(backend: str, reason: str, auto: bool) -> list[Planned]:
+        planned = []
+        for st in studies:
+            planned += plan(
+                st, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
+                generations=args.generations, steps=args.steps, only=only, body=args.body,
+                auto=auto, warp_deterministic=args.warp_deterministic,
+            )  # fmt: skip
+        return share_identical(planned)
+
+    if gpu:
+        cpu_plan = plan_all("mujoco", "--engines: the host's cores", False)
+        gpu_plan = plan_all(*physics.resolve(gpu), True)
+        rates = c_rates(cpu_plan, threads=_split_threads()[1])
+        planned = choose_engines(gpu_plan, cpu_plan, gpu, rates)
+    else:
+        backend, reason = physics.resolve(args.backend)
+        planned = plan_all(backend, reason, args.backend == "auto")
+        rates = c_rates([p for p in planned if p.config.backend == "mujoco"]) if args.list else {}
     if not planned:
         raise ValueError(f"--body {args.body}: {args.study} has no run of that body")
     if args.list:
-        rates = {}
-        for engine in {p.config.backend for p in planned}:
-            rate = measured_rate(args.out, engine)
-            rates[engine] = (rate or THROUGHPUT[engine], rate is not None)
-        list_runs(planned, rates)
+        list_runs(planned, rates, engines=(gpu, "mujoco") if gpu else ())
         return 0
+    if gpu:
+        return train_split(args, planned, gpu)
     try:
         n = train(planned, budget_minutes=args.budget_minutes, quiet=args.quiet,
                   chunk=args.chunk, checkpoint_every=args.checkpoint_every)  # fmt: skip
@@ -452,6 +575,97 @@ def _main(args: argparse.Namespace) -> int:
     done = sum(p.status == "finished" for p in planned)
     print(f"cpgjax.study: {args.study}: {n} run(s) finished now; {done} of {len(planned)} finished")
     return 0
+
+
+GPU_ENGINES = ("warp", "mjx")
+
+
+def _gpu_engine(args) -> str | None:
+    """The GPU engine of ``--engines GPU,mujoco``, or None without it (ValueError naming a
+    bad value)."""
+    if args.engines is None:
+        return None
+    got = [e.strip() for e in args.engines.split(",")]
+    gpu = [e for e in got if e in GPU_ENGINES]
+    if sorted(got) != sorted([*gpu, "mujoco"]) or len(gpu) != 1:
+        raise ValueError(
+            f"--engines {args.engines!r}: allowed: one GPU engine and the C engine, "
+            f"{' or '.join(f'{g},mujoco' for g in GPU_ENGINES)}"
+        )
+    return gpu[0]
+
+
+def _split_threads() -> tuple[int, int]:
+    """``(cores for the GPU engine's program, threads for the C engine)`` on this host: the
+    GPU's program feeds one device and needs few cores; the rest run the C engine."""
+    import os
+
+    cores = len(os.sched_getaffinity(0))
+    gpu = 2 if cores > 4 else 1
+    return gpu, max(1, cores - gpu)
+
+
+def train_split(args, planned: list[Planned], gpu: str) -> int:
+    """Train the split plan: one ``cpgjax.study`` program per engine, at once (the GPU
+    engine's on the first cores, the C engine's on the rest, its JAX on the CPU), each
+    with the budget; a signal is passed on to both, which stop with checkpoints.  Their
+    lines come prefixed with the engine; the exit code is the worse of the two."""
+    import os
+    import signal
+    import subprocess
+    import threading
+
+    gpu_cores, c_threads = _split_threads()
+    cores = sorted(os.sched_getaffinity(0))
+    children = {}
+    for engine in (gpu, "mujoco"):
+        mine = [p for p in planned if p.config.backend == engine and p.to_train]
+        if not mine:
+            continue
+        studies = list(dict.fromkeys(p.study for p in mine))
+        cmd = [sys.executable, "-m", "cpgjax.study", ",".join(studies), "--backend", engine,
+               "--only", ",".join(f"{p.study}/{p.run.name}" for p in mine),
+               "--out", str(args.out), "--seeds", str(args.seeds), "--seed", str(args.seed),
+               "--quiet"]  # fmt: skip
+        for flag in ("generations", "steps", "budget_minutes", "chunk", "checkpoint_every",
+                     "warp_deterministic", "body"):  # fmt: skip
+            v = getattr(args, flag)
+            if v is not None:
+                cmd += ["--" + flag.replace("_", "-"), str(v)]
+        env = dict(os.environ)
+        mine_cores = cores[:gpu_cores] if engine == gpu else cores[gpu_cores:] or cores
+        if engine == "mujoco":
+            env.update(JAX_PLATFORMS="cpu", CPGJAX_THREADS=str(c_threads))
+        print(f"cpgjax.study: {engine}: {len(mine)} run(s) on cores {mine_cores[0]}-"
+              f"{mine_cores[-1]}", flush=True)  # fmt: skip
+        children[engine] = subprocess.Popen(
+            cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+            start_new_session=True,  # a Ctrl-C reaches them once, through this program
+            preexec_fn=lambda c=tuple(mine_cores): os.sched_setaffinity(0, c),
+        )  # fmt: skip
+
+    def echo(engine, stream) -> None:
+        for line in stream:
+            print(f"[{engine}] {line}", end="", flush=True)
+
+    readers = [threading.Thread(target=echo, args=(e, c.stdout), daemon=True)
+               for e, c in children.items()]  # fmt: skip
+    for t in readers:
+        t.start()
+    passed = None
+    while any(c.poll() is None for c in children.values()):
+        name = interrupts.requested()
+        if name and passed is None:
+            passed = name
+            for c in children.values():
+                if c.poll() is None:
+                    c.send_signal(getattr(signal, name))
+        time.sleep(0.25)
+    for t in readers:
+        t.join(timeout=5)
+    codes = {e: c.returncode for e, c in children.items()}
+    print(f"cpgjax.study: {', '.join(f'{e} exit {c}' for e, c in codes.items())}", flush=True)
+    return max(codes.values(), key=lambda c: (c not in (0,), c), default=0)
 
 
 if __name__ == "__main__":

@@ -170,6 +170,19 @@ def short(rec: dict) -> str:
     return ", ".join([*parts, f"{rec.get('device', '?')}", f"ISA {rec.get('cpu_isa', '?')}"])
 
 
+def describe(history: list[dict]) -> str:
+    """A run's version history in a line (``unrecorded to generation 410; from 410: mujoco
+    4.1.0, ...``); ``unrecorded`` where it has none."""
+    if not history:
+        return "unrecorded"
+    first = history[0].get("from_generation", 0)
+    out = [] if first == 0 else [f"unrecorded to generation {first}"]
+    for r in history:
+        g = r.get("from_generation", 0)
+        out.append(("" if g == 0 else f"from {g}: ") + short(r))
+    return "; ".join(out)
+
+
 def main(argv=None) -> int:
     rec = record()
     width = max(map(len, rec))

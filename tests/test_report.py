@@ -80,10 +80,11 @@ def test_report_decides_each_claim_of_a_run(finished, tmp_path):
 @pytest.mark.parametrize(
     "change,words",
     [
-        (lambda s: dict(s, steps="abc"), None),  # not read: the config holds the steps
+        (lambda s: dict(s, written_by_a_newer_cpgjax="abc"), None),  # a key it does not know
+        (lambda s: dict(s, steps="abc"), "steps='abc' is not int"),
         (lambda s: dict(s, algorithms=[]), "'algorithms' is not an object of strategies"),
         (lambda s: {**s, "algorithms": {"ea": {"evaluation": [{"cpg_set": 3}]}}}, "cpg_set=3"),
-        (lambda s: dict(s, device=5), "device=5 is not a string"),
+        (lambda s: dict(s, device=5), "device=5 is not str"),
     ],
 )
 def test_report_on_an_odd_summary(finished, tmp_path, capsys, change, words):

@@ -129,3 +129,37 @@ def test_every_study_is_defined(name):
     assert s.runs and len({r.name for r in s.runs}) == len(s.runs)
     for r in s.runs:
         assert r.members("mujoco", generations=2, steps=5)  # builds and validates
+
+
+def test_the_split_balances_the_gpu_against_the_host_cores():
+    from cpgjax import costs
+
+    def job(name, engines=("warp", "mujoco"), body="half_cheetah", gens=500):
+        return costs.Job(("s", name), (body, 1000), gens * 300_000, gens, 1000, engines)
+
+    jobs = [job("a"), job("b"), job("c"), job("ant", ("mujoco",), "ant", 10),
+            job("started", ("warp",))]  # fmt: skip
+    where = costs.split(jobs, "warp", c_rate=200_000)
+    assert where[("s", "ant")] == "mujoco" and where[("s", "started")] == "warp"
+    # four Half Cheetah runs share each GPU call (about 2.6 ms an env step: 1,300 s); one
+    # of them on the cores (750 s) shortens the GPU's program; a second would not
+    moved = [k for k in ("a", "b", "c") if where[("s", k)] == "mujoco"]
+    assert len(moved) == 1
+    gpu = [j for j in jobs if where[j.key] == "warp"]
+    cpu = [j for j in jobs if where[j.key] == "mujoco"]
+    assert costs.engine_seconds(gpu, "warp", 200_000) == pytest.approx(
+        500 * 1000 * (costs.WARP_CALL_S + costs.WARP_WORLD_S * 3000)
+    )
+    assert costs.engine_seconds(cpu, "mujoco", 200_000) == pytest.approx((150e6 + 3e6) / 2e5)
+
+
+def test_split_list_pins_started_runs_and_probes_the_c_engine(tmp_path, capsys):
+    """--engines warp,mujoco --list on a fresh folder: every run on one of the two engines,
+    and each engine's time says where it comes from (the C engine probed here)."""
+    assert study.main(["bodies", "--list", "--engines", "warp,mujoco", "--out", str(tmp_path)]) == 0
+    out = capsys.readouterr().out
+    rows = {tuple(line.split()[:2]): line.split()[2] for line in out.splitlines() if line}
+    assert rows[("bodies", "walker2d_nominal")] in ("warp", "mujoco")
+    assert "probed here" in out and "fit to one H200" in out
+    assert study.main(["bodies", "--engines", "warp", "--list", "--out", str(tmp_path)]) == 2
+    assert "allowed: one GPU engine and the C engine" in capsys.readouterr().err
