@@ -120,6 +120,20 @@ class Protocol(Checked):
         ]
         return ", ".join(diff) if diff else "the paper's reading"
 
+    def name(self) -> str:
+        """A short name: the named reading (:data:`PROTOCOLS`) it is, else the nearest one
+        and what differs (``authors-code but noise signal``)."""
+
+        def diff(other: Protocol) -> list[str]:
+            return [
+                f"{f.name} {getattr(self, f.name)}"
+                for f in dataclasses.fields(self)
+                if getattr(self, f.name) != getattr(other, f.name)
+            ]
+
+        near, d = min(((n, diff(p)) for n, p in PROTOCOLS.items()), key=lambda x: len(x[1]))
+        return near if not d else f"{near} but {', '.join(d)}"
+
 
 PROTOCOLS: dict[str, Protocol] = {
     "paper": Protocol(),

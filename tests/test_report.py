@@ -98,3 +98,33 @@ def test_report_on_an_odd_summary(finished, tmp_path, capsys, change, words):
         assert code == 0, err
     else:
         assert code == 2 and words in err and len(err.splitlines()) == 1, err
+
+
+def test_the_same_run_on_two_engines_is_compared(finished, tmp_path):
+    """A run and its copy said to be trained on MuJoCo Warp: the same numbers agree; numbers
+    moved by 1000 differ (the interval of the difference is far from 0)."""
+    from cpgjax import folders
+
+    runs = tmp_path / "runs"
+    for name in ("c", "w"):
+        shutil.copytree(finished, runs / name)
+    config = runs / "w" / "config.json"
+    data = json.loads(config.read_text())
+    for m in data["members"]:
+        m["backend"] = "warp"
+    config.write_text(json.dumps(data))
+    lines = report.engines_table(report.discover([runs]))
+    rows = [line for line in lines if line.startswith("| `")]
+    assert len(rows) == 2 and all(r.endswith("| agree |") for r in rows), lines
+    assert "`c` (mujoco) | `w` (warp) | ea | 2 |" in rows[0]
+    metrics = folders.RunFolder(runs / "w").metrics_file
+    text = metrics.read_text().splitlines()
+    cols = text[0].split(",")
+    moved = [text[0]]
+    for line in text[1:]:
+        cells = line.split(",")
+        cells[cols.index("best")] = str(float(cells[cols.index("best")]) + 1000 + len(moved))
+        moved.append(",".join(cells))
+    metrics.write_text("\n".join(moved) + "\n")
+    rows = [x for x in report.engines_table(report.discover([runs])) if x.startswith("| `")]
+    assert all(r.endswith("| differ |") for r in rows), rows
