@@ -57,13 +57,17 @@ def evaluation_key(seed: int):
     return jax.random.fold_in(jax.random.wrap_key_data(raw), EVAL_KEY_TAG)
 
 
-def write_run(run: config_lib.RunConfig, out: Path, results, train_seconds: float, *,
-              figures: bool = True, echo=print) -> dict[str, folders.Summary]:  # fmt: skip
-    """Evaluate, write every experiment's folder and print its summary; returns the summaries."""
+def write_run(
+    run: config_lib.RunConfig, out: Path, results, train_seconds: float, *,
+    figures: bool = True, echo=print, bar: bool = False,
+) -> dict[str, folders.Summary]:  # fmt: skip
+    """Evaluate, write every experiment's folder and print its summary; returns the
+    summaries (``bar``: the final evaluation's progress bar)."""
     summaries = {}
     for name, folder in folders.experiment_folders(run, out).items():
         mine = [r for r in results if r.config.experiment == name]
-        summaries[name] = write_experiment(run, name, folder, mine, train_seconds, figures=figures)
+        summaries[name] = write_experiment(run, name, folder, mine, train_seconds,
+                                           figures=figures, bar=bar)  # fmt: skip
         print_summary(summaries[name], folder, run.execution.window, echo)
     return summaries
 
@@ -74,12 +78,12 @@ def _protocol_text(p: config_lib.Protocol) -> str:
 
 def write_experiment(
     run: config_lib.RunConfig, name: str, folder: Path, results, train_seconds: float | None,
-    *, figures: bool = True,
+    *, figures: bool = True, bar: bool = False,
 ) -> folders.Summary:  # fmt: skip
     """One experiment's folder (see the module docstring); returns its summary."""
     import jax
 
-    from cpgjax import evaluate, experiments, plots, stats
+    from cpgjax import evaluate, experiments, plots, progress, stats
 
     folder.mkdir(parents=True, exist_ok=True)
     rf = folders.RunFolder(folder)
@@ -93,6 +97,7 @@ def write_experiment(
     protocol = first.protocol
     key = evaluation_key(run.seed)
     algorithms = {}
+    shown = progress.evaluation(len(results), name, enabled=bar)
     for r in results:
         c = r.config
         ec = c.eval_config
@@ -114,6 +119,8 @@ def write_experiment(
             env_steps_per_seed=int(r.env_steps[-1]),
             evaluation=rows,
         )
+        shown.update(1)
+    shown.close()
     summary = folders.Summary(
         format=config_lib.FORMAT,
         run=run.name,

@@ -43,6 +43,9 @@ def console(label: str | None = None, enabled: bool = True) -> Callable:
                 tqdm(total=e.total, initial=e.done, desc=name, unit="gen", disable=not enabled,
                      dynamic_ncols=True, leave=True)
             )  # fmt: skip
+            if e.done < e.total:
+                bar[0].set_postfix_str(f"compiling the program for {worlds(e):,} worlds "
+                                       "(the first chunk waits for it)")  # fmt: skip
         elif e.kind == "chunk" and bar:
             bar[0].update(e.done - bar[0].n)
             last = e.best[:, :, -1]
@@ -56,6 +59,21 @@ def console(label: str | None = None, enabled: bool = True) -> Callable:
             bar[0].close()
 
     return call
+
+
+def worlds(e) -> int:
+    """Episodes per generation of an event's members, all seeds: the width of each call."""
+    from cpgjax import trainer
+
+    return sum(trainer.build_algorithm(m).evaluations_per_step for m in e.members) * len(e.seeds)
+
+
+def evaluation(total: int, label: str, enabled: bool = True):
+    """The final evaluation's own bar: one step per strategy's policies evaluated."""
+    from tqdm.auto import tqdm
+
+    return tqdm(total=total, desc=f"final evaluation: {label}", unit="strategy",
+                disable=not enabled, dynamic_ncols=True, leave=True)  # fmt: skip
 
 
 def metrics_csv(folders: list[dict[str, Path]]) -> Callable:

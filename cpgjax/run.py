@@ -244,7 +244,7 @@ def _train(args, run, out: Path, main: bool) -> int:
     if not main:
         return 0
     print(f"trained in {seconds:.1f} s", flush=True)
-    outputs.write_run(run, out, results, seconds)
+    outputs.write_run(run, out, results, seconds, bar=not args.quiet)
     if args.experiment == "all" and not interrupts.requested():
         print(f"report:  {report.write(out, out / 'report')}")
     return _signal_after_training(out if args.experiment == "all" else None)

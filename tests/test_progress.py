@@ -58,3 +58,20 @@ def test_metrics_written_during_training_are_the_finished_runs(tmp_path):
     runner.run(member, [0], tmp_path / "ck2", progress_fn=csv)
     a, b = ((tmp_path / d / "metrics.csv").read_text().splitlines() for d in "ab")
     assert [r.split(",")[:7] for r in a] == [r.split(",")[:7] for r in b]
+
+
+def test_the_bar_says_it_compiles_before_the_first_chunk(capsys):
+    """While the first chunk compiles, the bar says so, and for how many worlds (every
+    member's episodes per generation, every seed)."""
+    members = tuple(experiments.config("nominal", s, steps=10) for s in ("ea", "pibb"))
+    empty = np.zeros((2, 2, 0))
+    start = runner.Event("start", 0, 6, members, [0, 1], empty, empty, np.zeros(0))
+    bar = progress.console()
+    bar(start)
+    bar(runner.Event("end", 0, 6, members, [0, 1], empty, empty, np.zeros(0)))
+    err = capsys.readouterr().err
+    worlds = progress.worlds(start)
+    assert f"compiling the program for {worlds:,} worlds" in err
+    from cpgjax import trainer
+
+    assert worlds == 2 * sum(trainer.build_algorithm(m).evaluations_per_step for m in members)
