@@ -36,7 +36,7 @@ class Option:
 
     flag: str  # "--ea-pop-size"
     dest: str  # argparse's name for it
-    node: str  # "run", "member", "protocol", "network", "mjx", "warp", "execution", or a strategy
+    node: str  # "run", "member", "protocol", "network", an engine, "execution", or a strategy
     field: dataclasses.Field
     hint: Any
     aliases: tuple[str, ...] = ()
@@ -51,16 +51,21 @@ MEMBER_FIELDS = (
     "learn_centres",
     "backend",
 )
+ENGINES: dict[str, type] = {
+    f.name: fields.hints(physics.EngineOptions)[f.name]
+    for f in dataclasses.fields(physics.EngineOptions)
+}
+"""Each engine with options of its own (a field of :class:`cpgjax.physics.EngineOptions`,
+named as its backend): its flags are ``--<engine>-<field>``."""
 NODES: dict[str, type] = {
     "run": config_lib.RunConfig,
     "member": config_lib.TrainConfig,
     "protocol": config_lib.Protocol,
     "network": rbfn.Network,
-    "mjx": physics.MJXOptions,
-    "warp": physics.WarpOptions,
+    **ENGINES,
     "execution": config_lib.Execution,
 }
-PREFIX = {"network": "network", "mjx": "mjx", "warp": "warp"}
+PREFIX = {"network": "network", **{e: e for e in ENGINES}}
 NOT_FLAGS = {"run": {"name", "members", "backend_reason", "format", "legacy_fingerprint"}}
 
 
@@ -101,7 +106,7 @@ def _default_text(o: Option) -> str:
         return "auto"
     d = o.field.default
     if d is None:
-        return "the model's" if o.node == "mjx" else "none"
+        return "the model's" if o.node in ENGINES else "none"
     if isinstance(d, tuple):
         return ",".join(map(str, d))
     return str(d).lower() if isinstance(d, bool) else str(d)
@@ -114,8 +119,9 @@ def _parser_type(hint):
     return {int: int, float: float, str: str}.get(inner, str)
 
 
-def add_options(p: argparse.ArgumentParser) -> None:
-    """Add every generated flag to ``p``, grouped by node."""
+def add_options(p: argparse.ArgumentParser, nodes=None, skip=()) -> None:
+    """Add the generated flags to ``p``, grouped by node: every one, or those of ``nodes``
+    but for the fields named in ``skip`` (``"execution.tensorboard"``)."""
     titles = {
         "member": ("training", "what determines the numbers, besides the protocol"),
         "protocol": (
@@ -124,19 +130,19 @@ def add_options(p: argparse.ArgumentParser) -> None:
             "defaults are the paper's reading",
         ),
         "network": ("network", None),
-        "mjx": ("engines", "the physics backends' own settings"),
+        **{e: ("engines", "the physics backends' own settings") for e in ENGINES},
         "execution": ("execution", "how the run is carried out (never changes its numbers)"),
     }
     groups: dict[str, Any] = {}
     for o in options():
+        if (nodes is not None and o.node not in nodes) or f"{o.node}.{o.field.name}" in skip:
+            continue
         title = titles.get(
             o.node,
             ("strategy settings", "each strategy's own settings")
             if o.node in registry.STRATEGIES
             else ("run", None),
         )
-        if o.node == "warp":
-            title = titles["mjx"]
         if title[0] not in groups:
             groups[title[0]] = p.add_argument_group(title[0], title[1])
             if title[0] == "protocol":
@@ -193,6 +199,28 @@ def _rename(e: ConfigError, flags: dict[str, str]) -> UsageError:
     return UsageError(str(e.renamed(flags.get(name, e.name))))
 
 
+def argv(values: dict[Option, Any]) -> list[str]:
+    """The command-line words that give ``values`` (what :func:`given` read) again."""
+    out = []
+    for o, v in values.items():
+        if isinstance(v, bool):
+            out.append(o.flag if v else "--no-" + o.flag[2:])
+        else:
+            out += [o.flag, ",".join(map(str, v)) if isinstance(v, tuple) else str(v)]
+    return out
+
+
+def engine_options(values: dict[Option, Any], base=None):
+    """``base`` (default: every engine's defaults) with the given engine flags applied."""
+    base = base if base is not None else physics.EngineOptions()
+    return dataclasses.replace(base, **{e: _replace(getattr(base, e), e, values) for e in ENGINES})
+
+
+def execution(values: dict[Option, Any], base: config_lib.Execution) -> config_lib.Execution:
+    """``base`` with the given execution flags applied (a UsageError naming a bad one)."""
+    return _replace(base, "execution", values)
+
+
 def _replace(obj, node: str, values: dict[Option, Any]):
     """``obj`` with the given flags of ``node`` applied (a UsageError naming a bad flag)."""
     mine = {o.field.name: v for o, v in values.items() if o.node == node}
@@ -206,10 +234,7 @@ def _replace(obj, node: str, values: dict[Option, Any]):
 
 def _member(m: config_lib.TrainConfig, values: dict[Option, Any], preset) -> config_lib.TrainConfig:
     protocol = preset if preset is not None else m.protocol
-    engine = m.engine
-    engine = dataclasses.replace(
-        engine, mjx=_replace(engine.mjx, "mjx", values), warp=_replace(engine.warp, "warp", values)
-    )
+    engine = engine_options(values, m.engine)
     member_values = {
         o: v for o, v in values.items() if o.node == "member" and o.field.name != "backend"
     }
@@ -298,7 +323,7 @@ def build(
 
 def _check_engine_flags(values: dict[Option, Any], backend: str) -> None:
     for o in values:
-        if o.node in ("mjx", "warp") and o.node != backend:
+        if o.node in ENGINES and o.node != backend:
             raise UsageError(
                 f"{o.flag} applies to the {o.node} backend only; the backend is {backend}"
             )

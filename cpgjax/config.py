@@ -378,16 +378,20 @@ def from_json(d: Any, where: str = "config.json") -> RunConfig:
 def numbers(m: TrainConfig) -> dict:
     """The part of a member that determines its numbers (generations aside: they may grow).
 
-    Engine options count only for the member's own backend, and settings marked
-    ``numbers=False`` (warp's launch mode) not at all.
+    Engine options count only for the member's own backend, settings marked
+    ``numbers=False`` (warp's launch mode) not at all, and settings marked ``added`` only
+    where they differ from their default (the fingerprints made before them stay valid).
     """
 
     def keep(obj):
         out = {}
         for f in dataclasses.fields(obj):
-            if not fields.meta(f).get("numbers", True):
+            meta = fields.meta(f)
+            if not meta.get("numbers", True):
                 continue
             v = getattr(obj, f.name)
+            if meta.get("added") and v == f.default:
+                continue
             out[f.name] = (
                 keep(v)
                 if dataclasses.is_dataclass(v)

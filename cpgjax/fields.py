@@ -54,6 +54,7 @@ def setting(
     choices: tuple | None = None,
     even: bool = False,
     numbers: bool = True,
+    added: bool = False,
     flag: str | None = None,
     aliases: tuple[str, ...] = (),
 ) -> Any:
@@ -61,8 +62,11 @@ def setting(
 
     ``low``/``high`` bound a number (``*_open``: strictly); a float must also be finite.
     ``choices``: the allowed values.  ``numbers=False``: the setting cannot change a run's
-    numbers (left out of the fingerprint).  ``flag``: the command-line name when it is not
-    derived from the field's (``aliases``: more names for it).
+    numbers (left out of the fingerprint).  ``added=True``: a setting added after runs
+    were made, whose default is what those runs did: left out of the fingerprint while it
+    has its default, so that their checkpoints keep resuming (every setting added from
+    now on is one).  ``flag``: the command-line name when it is not derived from the
+    field's (``aliases``: more names for it).
     """
     meta = dict(
         help=help,
@@ -73,6 +77,7 @@ def setting(
         choices=choices,
         even=even,
         numbers=numbers,
+        added=added,
         flag=flag,
         aliases=aliases,
     )

@@ -95,15 +95,8 @@ class Planned:
         return total
 
 
-WARP_DETERMINISTIC = "none"
-"""MuJoCo Warp's determinism for a study's runs on ``warp`` unless asked otherwise."""
-
-
-def _engine_options(warp_deterministic):
-    from cpgjax import physics
-
-    d = warp_deterministic or WARP_DETERMINISTIC
-    return physics.EngineOptions(warp=physics.WarpOptions(deterministic=d))
+EXECUTION_WINDOW = 20
+"""The rolling-mean window of a study's final numbers (the paper's figures)."""
 
 
 def scale_name(study: str, seeds: int, generations, steps, seed: int) -> str:
@@ -117,10 +110,11 @@ def scale_name(study: str, seeds: int, generations, steps, seed: int) -> str:
 
 def plan(
     study: Study, out: Path, backend: str, reason: str, *, seeds: int = SEEDS, seed: int = 0,
-    generations=None, steps=None, only=None, body=None, auto=True, warp_deterministic=None,
+    generations=None, steps=None, only=None, body=None, auto=True, engine=None, execution=None,
 ) -> list[Planned]:  # fmt: skip
-    """Every selected run of ``study`` with its folder and how far it is (``warp_deterministic``:
-    MuJoCo Warp's determinism, default :data:`WARP_DETERMINISTIC`)."""
+    """Every selected run of ``study`` with its folder and how far it is (``engine``: the
+    engines' options, default theirs; ``execution``: how it trains, default the window of
+    :data:`EXECUTION_WINDOW` and the tree's defaults)."""
     from cpgjax import config as config_lib
     from cpgjax import folders
 
@@ -131,18 +125,20 @@ def plan(
         if (not only or r.name in only or f"{study.name}/{r.name}" in only)
         and (not body or r.body() == body)
     ]
+    from cpgjax import morphologies, physics
+
+    options = engine if engine is not None else physics.EngineOptions()
+    execution = execution or config_lib.Execution(window=EXECUTION_WINDOW)
     planned = []
     for r in runs:
-        from cpgjax import morphologies, physics
-
         engine, why = backend, reason
         if auto:  # a body the GPU engine cannot simulate: the C engine, in its own folder
             engine, why = physics.fallback(morphologies.get(r.body()), backend, reason)
         members = r.members(engine, generations=generations, steps=steps,
-                            engine=_engine_options(warp_deterministic))  # fmt: skip
+                            engine=options)  # fmt: skip
         cfg = config_lib.RunConfig(
             name=r.name, members=members, seed=seed, seeds=seeds, backend_reason=why,
-            execution=config_lib.Execution(window=20),
+            execution=execution,
         )  # fmt: skip
         folder = root / engine / r.name
         status, done = "new", 0
@@ -372,8 +368,13 @@ def _clear(folder: Path) -> None:
 # -- command line -------------------------------------------------------------------------
 
 
+STUDY_SKIPS = ("execution.devices", "execution.tensorboard")
+"""Flags of the tree a study does not take: a study's program is one host call per
+generation (no seed sharding) and writes no TensorBoard files."""
+
+
 def _parser() -> argparse.ArgumentParser:
-    from cpgjax import physics
+    from cpgjax import cli, physics
 
     p = argparse.ArgumentParser(prog="python -m cpgjax.study", description=__doc__.split("\n\n")[0])
     p.add_argument(
@@ -408,19 +409,9 @@ def _parser() -> argparse.ArgumentParser:
     p.add_argument(
         "--budget-minutes", type=float, default=None, help="stop cleanly after this long"
     )
-    p.add_argument(
-        "--chunk", type=int, default=None, help="generations per compiled call (default: 10)"
-    )
-    p.add_argument(
-        "--checkpoint-every", type=int, default=None, help="chunks between checkpoints (default: 5)"
-    )
-    p.add_argument(
-        "--warp-deterministic", choices=physics.WARP_DETERMINISM, default=None,
-        help="warp only: MuJoCo Warp's deterministic execution on a GPU (default: "
-        f"{WARP_DETERMINISTIC}, so that a study sliced over calls or machines equals one "
-        "uninterrupted run on the same GPU model)",
-    )  # fmt: skip
     p.add_argument("--quiet", action="store_true", help="no progress bars")
+    # how the runs are carried out (never their numbers) and the engines' settings: the tree's
+    cli.add_options(p, nodes=("execution", *cli.ENGINES), skip=STUDY_SKIPS)
     return p
 
 
@@ -429,12 +420,7 @@ def _check(args) -> None:
 
     fields.check_range("--seeds", args.seeds, low=1, high=1_000_000)
     fields.check_range("--seed", args.seed, low=0, high=config.SEED_LIMIT - args.seeds)
-    for name, high in (
-        ("generations", config.MAX_GENERATIONS),
-        ("steps", config.MAX_STEPS),
-        ("chunk", config.MAX_GENERATIONS),
-        ("checkpoint_every", config.MAX_GENERATIONS),
-    ):
+    for name, high in (("generations", config.MAX_GENERATIONS), ("steps", config.MAX_STEPS)):
         v = getattr(args, name)
         if v is not None:
             fields.check_range("--" + name.replace("_", "-"), v, low=1, high=high)
@@ -520,7 +506,8 @@ def main(argv=None) -> int:
 
 
 def _main(args: argparse.Namespace) -> int:
-    from cpgjax import physics, runner
+    from cpgjax import cli, physics, runner
+    from cpgjax import config as config_lib
 
     _check(args)
     names = study_names(args.study)
@@ -534,6 +521,9 @@ def _main(args: argparse.Namespace) -> int:
         allowed = sorted({r.name for st in studies for r in st.runs})
         raise ValueError(f"--only: {args.study} has no run {unknown[0]!r}; allowed: "
                          f"{', '.join(allowed)} (or STUDY/RUN)")  # fmt: skip
+    values = cli.given(args)  # the tree's flags: execution and the engines' options
+    engine = cli.engine_options(values)
+    execution = cli.execution(values, config_lib.Execution(window=EXECUTION_WINDOW))
     gpu = _gpu_engine(args)
     if args.backend != "auto" and gpu:
         raise ValueError(f"--engines {args.engines} and --backend {args.backend}: pass one")
@@ -544,7 +534,7 @@ def _main(args: argparse.Namespace) -> int:
             planned += plan(
                 st, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
                 generations=args.generations, steps=args.steps, only=only, body=args.body,
-                auto=auto, warp_deterministic=args.warp_deterministic,
+                auto=auto, engine=engine, execution=execution,
             )  # fmt: skip
         return share_identical(planned)
 
@@ -559,14 +549,20 @@ def _main(args: argparse.Namespace) -> int:
         rates = c_rates([p for p in planned if p.config.backend == "mujoco"]) if args.list else {}
     if not planned:
         raise ValueError(f"--body {args.body}: {args.study} has no run of that body")
+    used = {p.config.backend for p in planned}
+    for o in values:
+        if o.node in cli.ENGINES and o.node not in used:
+            raise cli.UsageError(
+                f"{o.flag} applies to the {o.node} backend only; these runs train on "
+                f"{', '.join(sorted(used))}"
+            )
     if args.list:
         list_runs(planned, rates, engines=(gpu, "mujoco") if gpu else ())
         return 0
     if gpu:
         return train_split(args, planned, gpu)
     try:
-        n = train(planned, budget_minutes=args.budget_minutes, quiet=args.quiet,
-                  chunk=args.chunk, checkpoint_every=args.checkpoint_every)  # fmt: skip
+        n = train(planned, budget_minutes=args.budget_minutes, quiet=args.quiet)
     except runner.RunError as e:
         raise ValueError(str(e)) from None
     except runner.Interrupted as e:
@@ -615,6 +611,8 @@ def train_split(args, planned: list[Planned], gpu: str) -> int:
     import subprocess
     import threading
 
+    from cpgjax import cli
+
     gpu_cores, c_threads = _split_threads()
     cores = sorted(os.sched_getaffinity(0))
     children = {}
@@ -627,11 +625,11 @@ def train_split(args, planned: list[Planned], gpu: str) -> int:
                "--only", ",".join(f"{p.study}/{p.run.name}" for p in mine),
                "--out", str(args.out), "--seeds", str(args.seeds), "--seed", str(args.seed),
                "--quiet"]  # fmt: skip
-        for flag in ("generations", "steps", "budget_minutes", "chunk", "checkpoint_every",
-                     "warp_deterministic", "body"):  # fmt: skip
+        for flag in ("generations", "steps", "budget_minutes", "body"):
             v = getattr(args, flag)
             if v is not None:
                 cmd += ["--" + flag.replace("_", "-"), str(v)]
+        cmd += cli.argv(cli.given(args))  # the tree's flags, as given
         env = dict(os.environ)
         mine_cores = cores[:gpu_cores] if engine == gpu else cores[gpu_cores:] or cores
         if engine == "mujoco":

@@ -3,6 +3,7 @@ through it, its summary is checked field by field, no other module spells its fi
 a run is finished by one rule.  Nothing here trains."""
 
 import ast
+import dataclasses
 import json
 from pathlib import Path
 
@@ -150,3 +151,32 @@ def test_the_evaluation_memory_bound_is_per_member():
         return int(text.split("allowed: --eval-episodes <= ")[1].split()[0].replace(",", ""))
 
     assert most("all") == most("nominal") > 0
+
+
+def test_a_setting_added_later_keeps_the_committed_fingerprints():
+    """A protocol switch added later (``added=True``), at its default, leaves the fingerprint
+    of a committed run's checkpoint as it was (the run resumes); set, it changes it."""
+    from cpgjax import checkpoints, fields
+    from cpgjax import config as config_lib
+
+    rf = folders.RunFolder(ROOT / "results" / "paper" / "mujoco" / "nominal")
+    run = rf.config()
+    step = checkpoints.steps(rf.checkpoints)[0]
+    recorded = checkpoints.read_meta(rf.checkpoints, step)["fingerprint"]["digest"]
+    assert config_lib.fingerprint(run)["digest"] == recorded
+
+    @dataclasses.dataclass(frozen=True)
+    class Later(config_lib.Protocol):
+        new_switch: str = fields.setting(
+            "old", "a switch added later", choices=("old", "new"), added=True
+        )
+
+    def digest(value: str) -> str:
+        members = tuple(
+            dataclasses.replace(m, protocol=Later(**fields.to_dict(m.protocol), new_switch=value))
+            for m in run.members
+        )
+        return config_lib.fingerprint(dataclasses.replace(run, members=members))["digest"]
+
+    assert digest("old") == recorded
+    assert digest("new") != recorded
