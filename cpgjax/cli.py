@@ -153,25 +153,59 @@ def add_options(p: argparse.ArgumentParser, nodes=None, skip=()) -> None:
                     help="a named reading: paper (default) or authors-code (every switch below "
                     "as the authors' code); the switches given as flags override it",
                 )
-        m = fields.meta(o.field)
-        kw: dict[str, Any] = dict(
-            dest=o.dest, default=None, help=f"{m.get('help', '')} (default: {_default_text(o)})"
-        )
-        inner = typing.get_args(o.hint)[0] if type(None) in typing.get_args(o.hint) else o.hint
-        if inner is bool:
-            kw["action"] = argparse.BooleanOptionalAction
+        _add(groups[title[0]], o, _default_text(o))
+
+
+def _add(group, o: Option, default_text: str) -> None:
+    """The argparse flag of option ``o`` (its type, choices or metavar from the field)."""
+    m = fields.meta(o.field)
+    kw: dict[str, Any] = dict(
+        dest=o.dest, default=None, help=f"{m.get('help', '')} (default: {default_text})"
+    )
+    inner = typing.get_args(o.hint)[0] if type(None) in typing.get_args(o.hint) else o.hint
+    if inner is bool:
+        kw["action"] = argparse.BooleanOptionalAction
+    else:
+        kw["type"] = _parser_type(o.hint)
+        choices = m.get("choices")
+        if o.node == "member" and o.field.name == "backend":
+            choices = physics.BACKENDS
+        if choices and typing.get_origin(inner) is not tuple:
+            kw["choices"] = list(choices)
+        elif typing.get_origin(inner) is tuple:
+            kw["metavar"] = "A,B"
         else:
-            kw["type"] = _parser_type(o.hint)
-            choices = m.get("choices")
-            if o.node == "member" and o.field.name == "backend":
-                choices = physics.BACKENDS
-            if choices and typing.get_origin(inner) is not tuple:
-                kw["choices"] = list(choices)
-            elif typing.get_origin(inner) is tuple:
-                kw["metavar"] = "A,B"
-            else:
-                kw["metavar"] = "N" if inner is int else "X"
-        groups[title[0]].add_argument(o.flag, *o.aliases, **kw)
+            kw["metavar"] = "N" if inner is int else "X"
+    group.add_argument(o.flag, *o.aliases, **kw)
+
+
+def node_options(cls) -> list[Option]:
+    """The flags of a program's own settings node ``cls`` (a :class:`cpgjax.fields.Checked`
+    dataclass): ``--<field>`` each."""
+    hints = fields.hints(cls)
+    out = []
+    for f in dataclasses.fields(cls):
+        flag = "--" + (fields.meta(f).get("flag") or f.name).replace("_", "-")
+        out.append(Option(flag, flag[2:].replace("-", "_"), cls.__name__, f, hints[f.name]))
+    return out
+
+
+def add_node(p: argparse.ArgumentParser, cls, none: str = "none") -> None:
+    """Add the flags of ``cls`` (:func:`node_options`) to ``p``, each with its default
+    (``none``: how a default of None reads)."""
+    for o in node_options(cls):
+        d = o.field.default
+        _add(p, o, none if d is None else str(d).lower() if isinstance(d, bool) else str(d))
+
+
+def read_node(args: argparse.Namespace, cls):
+    """``cls`` from the flags :func:`add_node` added (a UsageError naming a bad one)."""
+    opts = node_options(cls)
+    given = {o.field.name: getattr(args, o.dest) for o in opts if getattr(args, o.dest) is not None}
+    try:
+        return cls(**given)
+    except ConfigError as e:
+        raise _rename(e, {o.field.name: o.flag for o in opts}) from None
 
 
 def given(args: argparse.Namespace) -> dict[Option, Any]:

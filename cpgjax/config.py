@@ -159,7 +159,9 @@ class TrainConfig(Checked):
     Build one from an experiment: ``experiments.get("nominal").config("ea", steps=100)``.
     """
 
-    experiment: str = setting("alternating_noisy", "the test this member belongs to (a label)")
+    experiment: str = setting(
+        "custom", "the test this member belongs to (a label; the experiments set theirs)"
+    )
     strategy: str = setting("ea", "the optimiser (cpgjax.algorithms.registry)")
     settings: Any = None  # the strategy's own settings dataclass (None: its defaults)
     body: str = setting(

@@ -28,6 +28,26 @@ VIDEO_SUFFIXES = (".gif", ".mp4")
 MAX_KEY = 2**32 - 1
 
 
+def _options():
+    """The replay's own settings node (a :class:`cpgjax.fields.Checked` dataclass): its
+    flags, defaults and ranges come from it, as every program's come from the tree."""
+    from cpgjax import config, cpg, fields
+    from cpgjax.fields import setting
+
+    @dataclasses.dataclass(frozen=True)
+    class Replay(fields.Checked):
+        """What to replay of a finished run, and how to render it."""
+
+        seed_index: int = setting(0, "which seed's policy", low=0, high=1_000_000)
+        cpg_set: str = setting("nominal", "the CPG parameter set", choices=cpg.SET_NAMES)
+        noise_sigma: float | None = setting(None, "CPG noise std", low=0.0, high=10.0)
+        key: int = setting(0, "episode randomness", low=0, high=MAX_KEY)
+        steps: int | None = setting(None, "episode length", low=1, high=config.MAX_STEPS)
+        every: int = setting(3, "render every N steps", low=1, high=1_000_000)
+
+    return Replay
+
+
 @dataclasses.dataclass
 class Replay:
     gym_return: float
@@ -223,6 +243,7 @@ def write_strip(path: Path, frames, n: int = 8, stride: int = 2, title: str = ""
 
 
 def _parser() -> argparse.ArgumentParser:
+    from cpgjax import cli
     from cpgjax.algorithms import registry
 
     ap = argparse.ArgumentParser(
@@ -234,17 +255,7 @@ def _parser() -> argparse.ArgumentParser:
     ap.add_argument(
         "--algorithm", choices=list(registry.STRATEGIES), default="ea", help="default: ea"
     )
-    ap.add_argument("--seed-index", type=int, default=0, help="which seed's policy (default: 0)")
-    ap.add_argument(
-        "--cpg-set", default="nominal", help="nominal, medium or high (default: nominal)"
-    )
-    ap.add_argument(
-        "--noise-sigma", type=float, default=None, help="noise std (default: the run's)"
-    )
-    ap.add_argument(
-        "--key", type=int, default=0, help=f"episode randomness, 0..{MAX_KEY} (default: 0)"
-    )
-    ap.add_argument("--steps", type=int, default=None, help="episode length (default: the run's)")
+    cli.add_node(ap, _options(), none="the run's")
     ap.add_argument(
         "--video", type=Path, nargs="?", const=True, default=None,
         help="write a .gif or .mp4 of the gait (default path: RUN_DIR/gait_<algorithm>.gif)",
@@ -253,24 +264,15 @@ def _parser() -> argparse.ArgumentParser:
         "--strip", type=Path, nargs="?", const=True, default=None,
         help="write a PNG strip of frames (default path: RUN_DIR/strip_<algorithm>.png)",
     )  # fmt: skip
-    ap.add_argument("--every", type=int, default=3, help="render every N steps (default: 3)")
     return ap
 
 
 def _checked(args: argparse.Namespace) -> argparse.Namespace:
-    """The arguments with the output paths resolved; a ValueError for a bad one."""
-    from cpgjax import config, fields
+    """The arguments with the settings checked (a UsageError naming a bad one) and the
+    output paths resolved."""
+    from cpgjax import cli
 
-    fields.check_range(
-        "--noise-sigma",
-        args.noise_sigma if args.noise_sigma is not None else 0.0,
-        low=0.0,
-        high=10.0,
-    )
-    fields.check_range("--key", args.key, low=0, high=MAX_KEY)
-    fields.check_range("--every", args.every, low=1, high=1_000_000)
-    if args.steps is not None:
-        fields.check_range("--steps", args.steps, low=1, high=config.MAX_STEPS)
+    args.options = cli.read_node(args, _options())
     if args.video is True:
         args.video = args.run_dir / f"gait_{args.algorithm}.gif"
     if args.strip is True:
@@ -294,18 +296,12 @@ def _main(args: argparse.Namespace) -> int:
     args = _checked(args)
     if args.video or args.strip:
         headless_gl()
-    theta, member = load_policy(args.run_dir, args.algorithm, args.seed_index)
-    render = args.every if (args.video or args.strip) else 0
-    r = replay(
-        theta,
-        member,
-        cpg_set=args.cpg_set,
-        noise_sigma=args.noise_sigma,
-        key=args.key,
-        render_every=render,
-        steps=args.steps,
-    )
-    print(f"{member.label} seed index {args.seed_index}, CPG set {args.cpg_set}")
+    o = args.options
+    theta, member = load_policy(args.run_dir, args.algorithm, o.seed_index)
+    render = o.every if (args.video or args.strip) else 0
+    r = replay(theta, member, cpg_set=o.cpg_set, noise_sigma=o.noise_sigma, key=o.key,
+               render_every=render, steps=o.steps)  # fmt: skip
+    print(f"{member.label} seed index {o.seed_index}, CPG set {o.cpg_set}")
     print(f"  Gymnasium {r.gym_id} return: {r.gym_return:.4f} ({r.steps} steps)")
     print(f"  cpgjax return: {r.cpgjax_return:.4f}")
     speed = r.distance / (r.steps * r.dt)

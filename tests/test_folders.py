@@ -180,3 +180,17 @@ def test_a_setting_added_later_keeps_the_committed_fingerprints():
 
     assert digest("old") == recorded
     assert digest("new") != recorded
+
+
+def test_a_bare_member_claims_no_experiment_it_is_not():
+    """TrainConfig() has nominal sets and no noise: it is not labelled as one of the
+    paper's experiments (it was labelled alternating_noisy)."""
+    from cpgjax import experiments
+    from cpgjax.config import TrainConfig
+
+    bare = TrainConfig()
+    for name in experiments.PAPER:
+        made = experiments.config(name, bare.strategy)
+        if bare.experiment == name:
+            assert (bare.cpg_sets, bare.noise_sigma) == (made.cpg_sets, made.noise_sigma)
+    assert bare.experiment not in experiments.PAPER
