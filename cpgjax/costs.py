@@ -26,9 +26,11 @@ WARP_WORLD_S = 1.72e-7
 worlds`` (one H200, 100-step episodes of Half Cheetah, deterministic off)."""
 
 C_TRAINING_SHARE = 0.85
-"""The share of a C-engine study's wall time that is physics (the probe's rate over the
-training rate; the rest: the controller, the strategy, checkpoints): measured on the GPU
-host's cores (see :func:`c_engine_rate`)."""
+"""The training rate over the probe's physics rate (the rest of the wall time: the
+controller, the strategy, checkpoints).  Measured on an idle CPU-2 (2 threads): the
+paper's nominal run at 2 seeds x 150 generations trained at 31,617 env steps/s after its
+first chunk, against 36,699 probed (0.86); ``--list`` projected 289 s for it, training
+took 297 s and the whole call 325 s (the final evaluation included)."""
 
 
 C_ENGINE_SOURCE = (

@@ -37,8 +37,9 @@ PACKAGES = (
 )
 """The packages whose versions a run records and the check holds to the tested set."""
 
-NUMERIC = ("python", *PACKAGES, "device", "cpu_isa")
-"""The entries of a record that can change a run's numbers (``cpu`` names the model only)."""
+NUMERIC = ("python", *(p for p in PACKAGES if p != "orbax-checkpoint"), "device", "cpu_isa")
+"""The entries of a record that can change a run's numbers (``cpu`` names the model only;
+the checkpoint library stores the numbers, it does not make them)."""
 
 
 def installed(name: str) -> str | None:
