@@ -52,6 +52,9 @@ def _manager(directory: Path):
         kw["multiprocessing_options"] = ocp.options.MultiprocessingOptions(
             primary_host=me, active_processes={me}
         )
+        # orbax before 0.12.12 refuses to create the root with active_processes set
+        directory.mkdir(parents=True, exist_ok=True)
+        kw["create"] = False
     opts = ocp.CheckpointManagerOptions(max_to_keep=2, enable_async_checkpointing=False, **kw)
     return ocp.CheckpointManager(directory.absolute(), options=opts)
 

@@ -156,8 +156,10 @@ def add_options(p: argparse.ArgumentParser, nodes=None, skip=()) -> None:
         _add(groups[title[0]], o, _default_text(o))
 
 
-def _add(group, o: Option, default_text: str) -> None:
-    """The argparse flag of option ``o`` (its type, choices or metavar from the field)."""
+def _add(group, o: Option, default_text: str, refuse_in_argparse: bool = True) -> None:
+    """The argparse flag of option ``o`` (its type, choices or metavar from the field;
+    ``refuse_in_argparse=False``: the choices are only shown, the node's own check refuses
+    a bad one, in one line)."""
     m = fields.meta(o.field)
     kw: dict[str, Any] = dict(
         dest=o.dest, default=None, help=f"{m.get('help', '')} (default: {default_text})"
@@ -170,7 +172,9 @@ def _add(group, o: Option, default_text: str) -> None:
         choices = m.get("choices")
         if o.node == "member" and o.field.name == "backend":
             choices = physics.BACKENDS
-        if choices and typing.get_origin(inner) is not tuple:
+        if choices and typing.get_origin(inner) is not tuple and not refuse_in_argparse:
+            kw["metavar"] = "{" + ",".join(map(str, choices)) + "}"
+        elif choices and typing.get_origin(inner) is not tuple:
             kw["choices"] = list(choices)
         elif typing.get_origin(inner) is tuple:
             kw["metavar"] = "A,B"
@@ -195,7 +199,8 @@ def add_node(p: argparse.ArgumentParser, cls, none: str = "none") -> None:
     (``none``: how a default of None reads)."""
     for o in node_options(cls):
         d = o.field.default
-        _add(p, o, none if d is None else str(d).lower() if isinstance(d, bool) else str(d))
+        text = none if d is None else str(d).lower() if isinstance(d, bool) else str(d)
+        _add(p, o, text, refuse_in_argparse=False)  # read_node's one-line error
 
 
 def read_node(args: argparse.Namespace, cls):

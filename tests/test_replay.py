@@ -56,7 +56,7 @@ def test_bad_replay_input(run_dir, tmp_path, capsys):
     assert replay.main([str(run_dir), "--seed-index", "7"]) == 2
     assert "--seed-index=7 is out of range; allowed: 0..1" in capsys.readouterr().err
     assert replay.main([str(run_dir), "--cpg-set", "fast"]) == 2
-    assert "unknown CPG set 'fast'" in capsys.readouterr().err
+    assert "--cpg-set='fast' is unknown; allowed: nominal, medium, high" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize(
