@@ -286,6 +286,9 @@ def _checked(args: argparse.Namespace) -> argparse.Namespace:
 
 def main(argv=None) -> int:
     interrupts.install()
+    # before the parser, whose settings node imports mujoco: mujoco reads MUJOCO_GL when
+    # it is imported (an offscreen platform set later is not seen)
+    headless_gl()
     args = _parser().parse_args(argv)
     from cpgjax import io
 
@@ -294,8 +297,6 @@ def main(argv=None) -> int:
 
 def _main(args: argparse.Namespace) -> int:
     args = _checked(args)
-    if args.video or args.strip:
-        headless_gl()
     o = args.options
     theta, member = load_policy(args.run_dir, args.algorithm, o.seed_index)
     render = o.every if (args.video or args.strip) else 0

@@ -50,6 +50,23 @@ def test_cli_renders_headless(run_dir, tmp_path, capsys):
     assert np.asarray(r.frames[0]).std() > 5  # a real picture, not a blank buffer
 
 
+def test_the_command_picks_an_offscreen_platform_itself(run_dir, tmp_path):
+    """No display and no MUJOCO_GL (a new user's shell): the command picks EGL or OSMesa
+    before anything imports mujoco, and renders."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "DISPLAY",
+                                                             "PYOPENGL_PLATFORM")}  # fmt: skip
+    strip = tmp_path / "strip.png"
+    cmd = [sys.executable, "-m", "cpgjax.replay", str(run_dir), "--strip", str(strip),
+           "--steps", "12", "--every", "6"]  # fmt: skip
+    done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert strip.read_bytes()[:4] == b"\x89PNG"
+
+
 def test_bad_replay_input(run_dir, tmp_path, capsys):
     assert replay.main([str(tmp_path)]) == 2
     assert "does not exist" in capsys.readouterr().err
