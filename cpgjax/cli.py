@@ -3,7 +3,8 @@
 Every setting of :mod:`cpgjax.config`'s tree is a flag, made from its field here (name,
 type, choices, help and default all come from the field; nothing is written twice):
 
-- a member's settings: ``--generations``, ``--steps``, ``--morphology``, ``--cpg-sets``,
+- a member's settings: ``--generations``, ``--steps``, ``--body`` (alias ``--morphology``:
+  a built-in body, or a body file or MJCF path, docs/bodies.md), ``--cpg-sets``,
   ``--noise-sigma``, ``--learn-centres``, ``--backend`` (plus ``auto``);
 - the protocol's switches (``--noise``, ``--noise-start``, ...; ``--protocol NAME`` sets
   them all to a named reading first);
@@ -277,6 +278,8 @@ def _member(m: config_lib.TrainConfig, values: dict[Option, Any], preset) -> con
     member_values = {
         o: v for o, v in values.items() if o.node == "member" and o.field.name != "backend"
     }
+    if any(o.field.name == "body" for o in member_values):  # another body: its own digest
+        m = dataclasses.replace(m, body="half_cheetah", body_digest="")
     m = dataclasses.replace(
         m,
         protocol=_replace(protocol, "protocol", values),
@@ -356,8 +359,21 @@ def build(
         )
     members = tuple(_member(m, values, preset) for m in run.members)
     run = dataclasses.replace(run, members=members)
+    if saved is None:
+        _show_bodies(members)
     run = _replace(run, "run", values)
     return dataclasses.replace(run, execution=_replace(run.execution, "execution", values))
+
+
+def _show_bodies(members) -> None:
+    """Print what a body given as a path is, and the gait proposed for it (the user sees
+    what cpgjax chose before it trains)."""
+    from cpgjax import bodyfile
+
+    for body in dict.fromkeys(m.body for m in members):
+        if body not in morphologies.MORPHOLOGIES:
+            for line in bodyfile.describe(body):
+                print(f"cpgjax: {line}", flush=True)
 
 
 def _check_engine_flags(values: dict[Option, Any], backend: str) -> None:

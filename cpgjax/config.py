@@ -166,9 +166,14 @@ class TrainConfig(Checked):
     settings: Any = None  # the strategy's own settings dataclass (None: its defaults)
     body: str = setting(
         "half_cheetah",
-        "the body to train",
-        flag="morphology",
-        choices=tuple(morphologies.MORPHOLOGIES),
+        f"the body to train: {', '.join(morphologies.MORPHOLOGIES)}, or the path of a body "
+        "file (.toml) or an MJCF model (.xml, every default; docs/bodies.md)",
+        aliases=("--morphology",),
+    )
+    body_digest: str = setting(
+        "",
+        "SHA-256 of the body file and its MJCF (a body given as a path; set when built)",
+        added=True,
     )
     cpg_sets: tuple[str, ...] = setting(
         ("nominal",),
@@ -212,7 +217,34 @@ class TrainConfig(Checked):
                 "of the wrong type",
             )
         cpg.set_table(self.cpg_sets)  # validates the names
+        self._check_body()
         physics.refuse_gpu_gaps(self.morph, self.backend)  # Ant on the GPU engines
+
+    def _check_body(self) -> None:
+        """A built-in name, or a body file whose content is the digest recorded (set here
+        when none is): a run resumed on a changed model is refused in one line."""
+        from cpgjax import bodyfile
+
+        if self.body in morphologies.MORPHOLOGIES or not bodyfile.is_path(self.body):
+            if self.body not in morphologies.MORPHOLOGIES:
+                allowed = ", ".join(morphologies.MORPHOLOGIES)
+                raise ConfigError(
+                    "body", self.body, f"{allowed}, or the path of a body file (.toml) or an "
+                    "MJCF model (.xml)", "unknown"
+                )  # fmt: skip
+            if self.body_digest:
+                raise ConfigError("body_digest", self.body_digest, "'' for a built-in body")
+            return
+        now = bodyfile.digest(self.body)
+        if not self.body_digest:
+            object.__setattr__(self, "body_digest", now)
+        elif self.body_digest != now:
+            raise ConfigError(
+                "body", self.body, "the files this run was made with (restore them), or a new "
+                "run (--force, or another --out)",
+                f"changed since this run was made (SHA-256 {now[:12]} now, {self.body_digest[:12]} "
+                "when it was made)",
+            )  # fmt: skip
 
     @property
     def label(self) -> str:

@@ -20,6 +20,9 @@ walker2d     Walker2d-v5    6     dx/dt + 1 - 1e-3 |a|^2;      left leg (3, 4, 5
 Ant's actuators are ordered hip/ankle of legs 4, 1, 2, 3 (``ant.xml``); legs 1 and 3,
 and 2 and 4, are diagonal pairs.  Ant reads x from the torso's ``xpos``, as Gymnasium
 does, Half Cheetah and Walker2d from ``qpos[0]``.
+
+Any other MuJoCo model is a body file or a bare MJCF path (:mod:`cpgjax.bodyfile`,
+docs/bodies.md); :func:`get` takes either.
 """
 
 from __future__ import annotations
@@ -81,7 +84,15 @@ MORPHOLOGIES: dict[str, Morphology] = {m.name: m for m in (HALF_CHEETAH, ANT, WA
 
 
 def get(name: str) -> Morphology:
-    """The named morphology, or a ValueError listing the names."""
-    if name not in MORPHOLOGIES:
-        raise ValueError(f"unknown morphology {name!r}; allowed: {', '.join(MORPHOLOGIES)}")
-    return MORPHOLOGIES[name]
+    """The named morphology, or the body of a body file or MJCF path
+    (:mod:`cpgjax.bodyfile`); else a one-line ValueError listing what is allowed."""
+    from cpgjax import bodyfile
+
+    if name in MORPHOLOGIES:
+        return MORPHOLOGIES[name]
+    if bodyfile.is_path(name):
+        return bodyfile.load(name).morph
+    raise ValueError(
+        f"unknown morphology {name!r}; allowed: {', '.join(MORPHOLOGIES)}, or the path of a "
+        "body file (.toml) or MJCF model (.xml)"
+    )
