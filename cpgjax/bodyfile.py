@@ -249,16 +249,17 @@ def morphology(
     """The :class:`~cpgjax.physics.Morphology` of a body file's contents and its compiled
     model ``m`` (at ``xml``), with the notes for the user; UsageError naming ``where``."""
     act = mujoco.mjtObj.mjOBJ_ACTUATOR
+    model = where if where.lower().endswith(".xml") else f"{where}: its model {xml}"
     if m.nu == 0:
         raise UsageError(
-            f"{xml} has no actuators; add an <actuator> section with a motor (and a ctrlrange) "
+            f"{model} has no actuators; add an <actuator> section with a motor (and a ctrlrange) "
             "for each joint the controller drives"
         )
     unlimited = [n for n, lim in zip(_names(m, act, m.nu), m.actuator_ctrllimited, strict=True)
                  if not lim]  # fmt: skip
     if unlimited:
         raise UsageError(
-            f"{xml}: actuator(s) {_listed(unlimited)} have no ctrlrange; add "
+            f"{model}: actuator(s) {_listed(unlimited)} have no ctrlrange; add "
             'ctrlrange="-1 1" to each (the controller\'s outputs are in [-1, 1])'
         )
     x_index, x_body, direction = _forward(spec.forward, m, where)

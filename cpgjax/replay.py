@@ -1,7 +1,9 @@
 """Replay a trained policy in the real client: Gymnasium's own environment of its body.
 
 The run's configuration names the body (``HalfCheetah-v5``, ``Ant-v5`` or
-``Walker2d-v5``) and the protocol of its evaluation.
+``Walker2d-v5``) and the protocol of its evaluation.  A body file's model (docs/bodies.md)
+without a Gymnasium environment is stepped with ``mujoco.mj_step`` itself, as such an
+environment would step it (:func:`step_rewards`).
 
 ``python -m cpgjax.replay RUN_DIR`` loads a run's best policy, builds one episode's
 actions and initial state exactly as training does (same key: same warm-up, noise and
@@ -139,6 +141,8 @@ def replay(
         physics.episode_return(ep.actions, ep.qpos0, ep.qvel0, morph=morph, backend="mujoco")[0]
     )
     interrupts.check()
+    if not morph.gym_id:  # a body file's model: MuJoCo itself is the client
+        return _replay_mujoco(morph, ep, ours, render_every, size)
     with physics.captured_warnings():  # gymnasium compiles the same XML: same deprecation note
         env = gym.make(morph.gym_id)
     env.reset(seed=key)
@@ -170,6 +174,69 @@ def replay(
     return Replay(total, ours, frames, distance, survived, morph.gym_id, morph.dt)
 
 
+def step_rewards(morph, qpos0, qvel0, actions, render=None):
+    """``(per-step rewards, forward displacement)`` of one open-loop episode stepped with
+    ``mujoco.mj_step`` as a Gymnasium environment of ``morph`` steps it (x before and after
+    each step, the healthy reward and termination after it, the contact cost from
+    ``cfrc_ext``); ``render(data)`` is called after every step.  For bodies without a
+    Gymnasium environment (body files): the check of the batched engines' return."""
+    import mujoco
+
+    m = morph.model()
+    d = mujoco.MjData(m)
+    d.qpos[:], d.qvel[:] = qpos0, qvel0
+    mujoco.mj_forward(m, d)
+
+    def x() -> float:
+        return float(d.qpos[morph.x_index] if morph.x_body is None
+                     else d.xpos[morph.x_body, morph.x_index])  # fmt: skip
+
+    x0, rewards = x(), []
+    for a in np.asarray(actions, np.float64):
+        before = x()
+        d.ctrl[:] = a
+        mujoco.mj_step(m, d, nstep=morph.frame_skip)
+        r = morph.forward_reward_weight * (x() - before) / morph.dt
+        r -= morph.ctrl_cost_weight * float(np.sum(a**2))
+        healthy = bool(morph.healthy(d.qpos[None], d.qvel[None], np)[0])
+        if morph.healthy_reward and healthy:
+            r += morph.healthy_reward
+        if morph.contact_cost_weight:
+            mujoco.mj_rnePostConstraint(m, d)
+            r -= morph.contact_cost_weight * float(morph.contact_term(d.cfrc_ext, np))
+        rewards.append(r)
+        if render is not None:
+            render(d)
+        if morph.terminate_when_unhealthy and not healthy:
+            break
+        interrupts.check()
+    return rewards, x() - x0
+
+
+def _replay_mujoco(morph, ep, ours: float, render_every: int, size) -> Replay:
+    """:func:`replay` for a body without a Gymnasium environment: :func:`step_rewards`."""
+    frames: list = []
+    renderer = camera = None
+    if render_every:
+        renderer, camera = _renderer(morph.model(), size)
+    step = iter(range(10**12))
+
+    def render(d):
+        if renderer is not None and next(step) % render_every == 0:
+            renderer.update_scene(d, camera=camera)
+            frames.append(renderer.render().copy())
+
+    try:
+        rewards, distance = step_rewards(
+            morph, np.asarray(ep.qpos0[0], np.float64), np.asarray(ep.qvel0[0], np.float64),
+            np.asarray(ep.actions[0]), render,
+        )  # fmt: skip
+    finally:
+        if renderer is not None:
+            renderer.close()
+    return Replay(float(np.sum(rewards)), ours, frames, distance, len(rewards), "", morph.dt)
+
+
 def _renderer(model, size):
     """An offscreen renderer and camera (the model's ``track`` camera, or one following the
     torso); ValueError in one line when no OpenGL platform can render."""
@@ -186,7 +253,8 @@ def _renderer(model, size):
         return renderer, "track"
     camera = mujoco.MjvCamera()
     camera.type = mujoco.mjtCamera.mjCAMERA_TRACKING
-    camera.trackbodyid, camera.distance, camera.elevation = 1, 4.0, -15.0
+    camera.trackbodyid, camera.elevation = 1, -15.0
+    camera.distance = 4.0 if model.nbody < 2 else max(1.0, 3.0 * float(model.stat.extent))
     return renderer, camera
 
 
@@ -303,7 +371,8 @@ def _main(args: argparse.Namespace) -> int:
     r = replay(theta, member, cpg_set=o.cpg_set, noise_sigma=o.noise_sigma, key=o.key,
                render_every=render, steps=o.steps)  # fmt: skip
     print(f"{member.label} seed index {o.seed_index}, CPG set {o.cpg_set}")
-    print(f"  Gymnasium {r.gym_id} return: {r.gym_return:.4f} ({r.steps} steps)")
+    client = f"Gymnasium {r.gym_id}" if r.gym_id else "MuJoCo (mj_step)"
+    print(f"  {client} return: {r.gym_return:.4f} ({r.steps} steps)")
     print(f"  cpgjax return: {r.cpgjax_return:.4f}")
     speed = r.distance / (r.steps * r.dt)
     print(f"  distance {r.distance:.2f} m, mean velocity {speed:.2f} m/s")

@@ -162,7 +162,8 @@ def refuse_gpu_gaps(morph, backend: str) -> None:
     gaps = _gaps(morph, backend) if backend in _GPU_ENGINE_NAMES else ()
     if gaps:
         raise ValueError(
-            f"backend {backend!r} cannot simulate {morph.name} as MuJoCo C does: "
+            f"backend {backend!r} cannot simulate {morph.name} ({morph.xml_path}) as MuJoCo C "
+            f"does: "
             f"{'; '.join(gaps)}; use backend 'mujoco' (docs/morphologies.md)"
         )
 

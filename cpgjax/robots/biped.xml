@@ -8,8 +8,11 @@
     <joint type="hinge" axis="0 1 0" limited="true" damping="0.2" armature="0.01"/>
     <geom contype="1" conaffinity="0" condim="3" friction="0.9 0.1 0.1" density="600"
           rgba="0.4 0.6 0.8 1"/>
-    <motor ctrllimited="true" ctrlrange="-1 1" gear="20"/>
+    <motor ctrllimited="true" ctrlrange="-1 1" gear="8"/>
   </default>
+  <visual>
+    <headlight ambient="0.4 0.4 0.4" diffuse="0.8 0.8 0.8"/>
+  </visual>
   <asset>
     <texture name="grid" type="2d" builtin="checker" rgb1=".1 .2 .3" rgb2=".2 .3 .4"
              width="300" height="300"/>
@@ -32,7 +35,7 @@
           <geom type="capsule" fromto="0 0 0 0 0 -0.22" size="0.03"/>
           <body name="left_foot" pos="0 0 -0.22">
             <joint name="left_ankle" range="-40 40"/>
-            <geom type="capsule" fromto="-0.03 0 0 0.09 0 0" size="0.025"/>
+            <geom type="capsule" fromto="-0.04 0 0 0.1 0 0" size="0.025"/>
           </body>
         </body>
       </body>
@@ -44,7 +47,7 @@
           <geom type="capsule" fromto="0 0 0 0 0 -0.22" size="0.03"/>
           <body name="right_foot" pos="0 0 -0.22">
             <joint name="right_ankle" range="-40 40"/>
-            <geom type="capsule" fromto="-0.03 0 0 0.09 0 0" size="0.025"/>
+            <geom type="capsule" fromto="-0.04 0 0 0.1 0 0" size="0.025"/>
           </body>
         </body>
       </body>
