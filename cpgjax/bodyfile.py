@@ -262,9 +262,16 @@ def morphology(
             f"{model}: actuator(s) {_listed(unlimited)} have no ctrlrange; add "
             'ctrlrange="-1 1" to each (the controller\'s outputs are in [-1, 1])'
         )
+    lo, hi = m.actuator_ctrlrange.T
+    other = [n for n, a, b in zip(_names(m, act, m.nu), lo, hi, strict=True) if (a, b) != (-1, 1)]
     x_index, x_body, direction = _forward(spec.forward, m, where)
     bounds = tuple(_bound(b, m, where, i) for i, b in enumerate(spec.healthy.bounds))
     notes = []
+    if other:
+        notes.append(
+            f"{name}: actuator(s) {_listed(other)} have a ctrlrange other than [-1, 1]: MuJoCo "
+            "clamps the controller's outputs, in [-1, 1], to it (docs/bodies.md, Menagerie)"
+        )
     if spec.gait.delayed is None:
         delayed, note = propose_gait(m, direction)
         notes.append(f"{name}: {note}; set [gait] delayed in a body file to choose")
