@@ -80,6 +80,14 @@ def test_builtin_bodies_as_body_files_are_todays(tmp_path, name):
     assert bodyfile.propose_gait(builtin.model())[0] == builtin.delayed_outputs
 
 
+def test_a_bare_mjcf_is_a_body_of_defaults():
+    morph = morphologies.get(str(ROBOTS / "quadruped.xml"))
+    assert (morph.name, morph.frame_skip, morph.ctrl_cost_weight, morph.x_index) == (
+        "quadruped", 5, 0.1, 0)  # fmt: skip
+    assert morph.x_body is None and not morph.terminate_when_unhealthy and not morph.per_step
+    assert morph.delayed_outputs == (2, 3, 4, 5)  # the proposed trot: fr and bl legs
+
+
 def _one_line_error(capsys, *argv) -> str:
     assert run.main([str(a) for a in argv]) == 2
     err = capsys.readouterr().err.strip()
