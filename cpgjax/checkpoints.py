@@ -25,7 +25,7 @@ from cpgjax import config as config_lib
 log = logging.getLogger(__name__)
 
 
-class RunError(Exception):
+class RunError(ValueError):
     """A run cannot start or continue (bad checkpoint, config mismatch, ...)."""
 
 

@@ -35,6 +35,22 @@ class Stopped(Exception):
         return EXIT_CODES[self.name]
 
 
+class Interrupted(Exception):
+    """A run stopped early (Ctrl-C, SIGTERM, a budget); its checkpoint was written."""
+
+    def __init__(self, message: str, signal: str | None = None):
+        super().__init__(message)
+        self.signal = signal
+
+    @property
+    def exit_code(self) -> int:
+        return EXIT_CODES[self.signal] if self.signal else BUDGET_EXIT
+
+
+BUDGET_EXIT = 3
+"""The exit code of a program stopped by its time budget (checkpoints written)."""
+
+
 def describe(name: str) -> str:
     """How a user calls the signal ``name``: Ctrl-C for SIGINT."""
     return "Ctrl-C" if name == "SIGINT" else name

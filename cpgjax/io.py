@@ -161,22 +161,33 @@ def _clean(obj):
     return obj
 
 
-def exit_code(prog: str, body) -> int:
+def exit_code(prog: str, body, resume: str | None = None) -> int:
     """Run a command's ``body()`` (its exit code) and turn what it raises into one line on
     stderr and an exit code: 2 for bad input or a file it cannot read or write, the
-    signal's code (130, 143) when it was stopped."""
+    signal's code (130, 143) when it was stopped, 3 when its budget ran out.  ``resume``:
+    how the user continues a run it stopped (said after every stop and a full disk)."""
+    import errno
     import sys
 
     from cpgjax import fields, interrupts
 
+    then = f"; {resume}" if resume else ""
     try:
         return body()
-    except (BadFile, fields.ConfigError, ValueError) as e:
+    except (BadFile, fields.ConfigError, ValueError) as e:  # RunError, UsageError too
         print(f"{prog}: error: {e}", file=sys.stderr)
         return 2
-    except OSError as e:
-        print(f"{prog}: error: {os_error_text(e)}", file=sys.stderr)
+    except OSError as e:  # a folder or file it cannot write (disk full, permissions)
+        full = resume and e.errno in (errno.ENOSPC, errno.EDQUOT)
+        hint = f"; free some space{then}" if full else ""
+        print(f"{prog}: error: {os_error_text(e)}{hint}", file=sys.stderr)
         return 2
-    except (interrupts.Stopped, KeyboardInterrupt) as e:
-        print(f"\n{prog}: stopped", file=sys.stderr)
-        return getattr(e, "exit_code", 130)
+    except interrupts.Interrupted as e:
+        print(f"\n{prog}: {e}{then}", file=sys.stderr)
+        return e.exit_code
+    except interrupts.Stopped as e:
+        print(f"\n{prog}: interrupted ({e}){then}", file=sys.stderr)
+        return e.exit_code
+    except KeyboardInterrupt:
+        print(f"\n{prog}: interrupted (stopped by Ctrl-C){then}", file=sys.stderr)
+        return 130

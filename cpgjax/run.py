@@ -33,7 +33,7 @@ from pathlib import Path  # noqa: E402
 
 BYTES_PER_EPISODE_STEP = 1024
 """A generous bound on the memory one episode-step of a batch costs (signal, kernels, actions)."""
-BUDGET_EXIT = 3
+BUDGET_EXIT = interrupts.BUDGET_EXIT
 """Exit code of a run stopped by ``--budget-minutes`` (resumable)."""
 
 
@@ -293,30 +293,9 @@ def _print_header(run) -> None:
 def main(argv=None) -> int:
     """Entry point; returns the exit code."""
     interrupts.install()
-    from cpgjax import fields, io
-    from cpgjax.runner import Interrupted, RunError
+    from cpgjax import io
 
-    try:
-        return _main(argv)
-    except (RunError, fields.ConfigError, ValueError) as e:  # io.UsageError, io.BadFile too
-        print(f"cpgjax.run: error: {e}", file=sys.stderr)
-        return 2
-    except OSError as e:  # a folder or file the run cannot write (disk full, permissions)
-        import errno
-
-        full = e.errno in (errno.ENOSPC, errno.EDQUOT)
-        hint = "; free some space, then continue with --resume" if full else ""
-        print(f"cpgjax.run: error: {io.os_error_text(e)}{hint}", file=sys.stderr)
-        return 2
-    except Interrupted as e:
-        print(f"\ncpgjax.run: {e}; continue with --resume", file=sys.stderr)
-        return interrupts.EXIT_CODES[e.signal] if e.signal else BUDGET_EXIT
-    except interrupts.Stopped as e:
-        print(f"\ncpgjax.run: interrupted ({e}); continue with --resume", file=sys.stderr)
-        return e.exit_code
-    except KeyboardInterrupt:
-        print("\ncpgjax.run: interrupted; continue with --resume", file=sys.stderr)
-        return 130
+    return io.exit_code("cpgjax.run", lambda: _main(argv), resume="continue with --resume")
 
 
 def console_main() -> None:

@@ -34,19 +34,12 @@ from cpgjax import versions as versions_lib
 from cpgjax.algorithms import registry
 from cpgjax.checkpoints import NoCheckpoint, RunError
 from cpgjax.config import Execution, TrainConfig, fingerprint_of
+from cpgjax.interrupts import Interrupted
 
 log = logging.getLogger(__name__)
 
 __all__ = ["Event", "Interrupted", "NoCheckpoint", "Part", "RunError", "RunResult", "run",
            "run_group", "run_parts"]  # fmt: skip
-
-
-class Interrupted(Exception):
-    """The run stopped early (Ctrl-C, SIGTERM, a budget); a checkpoint was written."""
-
-    def __init__(self, message: str, signal: str | None = None):
-        super().__init__(message)
-        self.signal = signal
 
 
 @dataclasses.dataclass

@@ -502,11 +502,13 @@ def main(argv=None) -> int:
     args = _parser().parse_args(argv)
     from cpgjax import io
 
-    return io.exit_code("cpgjax.study", lambda: _main(args))
+    return io.exit_code(
+        "cpgjax.study", lambda: _main(args), resume="run the same command to continue"
+    )
 
 
 def _main(args: argparse.Namespace) -> int:
-    from cpgjax import cli, physics, runner
+    from cpgjax import cli, physics
     from cpgjax import config as config_lib
 
     _check(args)
@@ -561,13 +563,7 @@ def _main(args: argparse.Namespace) -> int:
         return 0
     if gpu:
         return train_split(args, planned, gpu)
-    try:
-        n = train(planned, budget_minutes=args.budget_minutes, quiet=args.quiet)
-    except runner.RunError as e:
-        raise ValueError(str(e)) from None
-    except runner.Interrupted as e:
-        print(f"\ncpgjax.study: {e}; run the same command to continue", file=sys.stderr)
-        return interrupts.EXIT_CODES[e.signal] if e.signal else 3
+    n = train(planned, budget_minutes=args.budget_minutes, quiet=args.quiet)
     done = sum(p.status == "finished" for p in planned)
     print(f"cpgjax.study: {args.study}: {n} run(s) finished now; {done} of {len(planned)} finished")
     return 0
