@@ -368,6 +368,9 @@ def _main(args: argparse.Namespace) -> int:
     o = args.options
     theta, member = load_policy(args.run_dir, args.algorithm, o.seed_index)
     render = o.every if (args.video or args.strip) else 0
+    steps = member.steps if o.steps is None else o.steps
+    print(f"cpgjax.replay: {member.label} seed index {o.seed_index}: stepping {member.morph.name}"
+          f" for {steps} steps", file=sys.stderr, flush=True)  # fmt: skip
     r = replay(theta, member, cpg_set=o.cpg_set, noise_sigma=o.noise_sigma, key=o.key,
                render_every=render, steps=o.steps)  # fmt: skip
     print(f"{member.label} seed index {o.seed_index}, CPG set {o.cpg_set}")

@@ -443,7 +443,7 @@ def test_ctrl_c_during_a_long_replay_exits_130(finished):
     import time
 
     p = start("cpgjax.replay", finished, "--algorithm", "pibb", "--steps", 100_000)
-    time.sleep(4.0)  # imported; building the episode or stepping Gymnasium's environment
+    assert "stepping half_cheetah for 100000 steps" in p.stderr.readline()  # loaded
     t = time.perf_counter()
     assert p.poll() is None
     p.send_signal(signal.SIGINT)
