@@ -150,6 +150,7 @@ def other(tmp_path_factory):
     return root, outs
 
 
+@pytest.mark.slow
 def test_a_body_file_trains_on_both_engines_alike_and_replays(other, capsys):
     root, outs = other
     best = {}
@@ -166,6 +167,7 @@ def test_a_body_file_trains_on_both_engines_alike_and_replays(other, capsys):
     assert lines[1].startswith("  MuJoCo (mj_step) return") and mj == pytest.approx(ours, 1e-6)
 
 
+@pytest.mark.slow
 def test_a_resume_on_a_changed_model_is_refused(other, capsys):
     root, outs = other
     xml = root / "other.xml"
@@ -179,6 +181,7 @@ def test_a_resume_on_a_changed_model_is_refused(other, capsys):
         xml.write_text(original)
 
 
+@pytest.mark.slow
 def test_the_quadruped_trains_on_both_engines_alike():
     pytest.importorskip("cpgjax.physics.warp", reason="warp-lang is not installed")
     body = str(ROBOTS / "quadruped.toml")

@@ -161,6 +161,7 @@ def test_force_refuses_a_folder_that_is_not_a_run(tmp_path, capsys):
 
 
 @pytest.mark.parametrize("sig", [signal.SIGINT, signal.SIGKILL])
+@pytest.mark.slow
 def test_interrupt_then_resume_equals_uninterrupted(tmp_path, sig):
     out = tmp_path / "run"
     args = [
@@ -216,6 +217,7 @@ def test_interrupt_then_resume_equals_uninterrupted(tmp_path, sig):
     np.testing.assert_array_equal(ours, theirs)
 
 
+@pytest.mark.slow
 def test_all_trains_the_grid_together_and_reports(tmp_path, capsys):
     tiny = ["--generations", "2", "--steps", "20", "--seeds", "1", "--eval-episodes", "1"]
     tiny += ["--quiet", "--backend", "mujoco"]

@@ -68,6 +68,7 @@ def _close(a, b):
         )
 
 
+@pytest.mark.slow
 def test_sharded_over_four_devices_equals_one_device(tmp_path):
     # sharding is for backends that run inside XLA (mjx); the callback backends refuse it
     kw = dict(backend="mjx", algorithms=("pibb",), steps=10)
@@ -91,6 +92,7 @@ def _free_port():
         return s.getsockname()[1]
 
 
+@pytest.mark.slow
 def test_two_processes_on_localhost_equal_one(tmp_path):
     single = _result(_run(tmp_path, "single", 1))
     addr = f"127.0.0.1:{_free_port()}"

@@ -66,6 +66,7 @@ def test_reset_distribution_matches_gymnasium():
     np.testing.assert_allclose(qvel.std(), ref_v.std(), rtol=0.1)  # 0.1 N(0, 1)
 
 
+@pytest.mark.slow
 def test_backends_agree_in_float64():
     code = textwrap.dedent(
         """
@@ -100,6 +101,7 @@ def _parse_two_lists(stdout):
     return np.array(ast.literal_eval(line[:i])), np.array(ast.literal_eval(line[i + 1 :]))
 
 
+@pytest.mark.slow
 def test_backends_agree_on_average_in_float32():
     # In float32 MJX's returns differ from the C engine's (float64) by round-off carried
     # through chaotic gaits, not by a gap: the scale is the C engine against itself with
@@ -187,7 +189,7 @@ def test_non_finite_actions_and_unknown_backend():
     np.testing.assert_array_equal(np.asarray(hc.episode_return(*x)), np.asarray(want))
 
 
-@pytest.mark.parametrize("backend", ["mujoco", "mjx"])
+@pytest.mark.parametrize("backend", ["mujoco", pytest.param("mjx", marks=pytest.mark.slow)])
 def test_diverged_simulation_returns_nan(backend):
     a = jnp.zeros((2, 5, 6))
     qv = jnp.zeros((2, 9)).at[0].set(1e30)  # the first blows up, the second is fine

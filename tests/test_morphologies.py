@@ -72,6 +72,7 @@ def test_c_engine_equals_gymnasium(reference):
 
 
 @pytest.mark.parametrize("backend", ["mjx", "warp"])
+@pytest.mark.slow
 def test_gpu_engines_equal_gymnasium_in_float32(reference, backend):
     morph, (acts, qp, qv), gym_ret, gym_steps = reference
     if morph.name == "half_cheetah":

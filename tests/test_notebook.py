@@ -3,7 +3,10 @@
 from pathlib import Path
 
 import nbformat
+import pytest
 from nbclient import NotebookClient
+
+pytestmark = pytest.mark.slow  # the notebook's kernel compiles its own programs
 
 NB = Path(__file__).resolve().parents[1] / "notebooks" / "quickstart.ipynb"
 

@@ -274,6 +274,7 @@ def test_confidence_interval_by_hand():
 # -- Ctrl-C outside the training loop --------------------------------------------------------
 
 
+@pytest.mark.slow
 def test_ctrl_c_while_compiling_exits_130(tmp_path):
     import os
     import signal
@@ -396,6 +397,7 @@ def metrics_and_params(out):
     return rows, np.load(out / "best_params_pibb.npz")["theta"]
 
 
+@pytest.mark.slow
 def test_signals_are_honoured_at_every_phase(tmp_path):
     import signal
     import time
@@ -438,6 +440,7 @@ def test_signals_are_honoured_at_every_phase(tmp_path):
         np.testing.assert_array_equal(got[1], want[1])
 
 
+@pytest.mark.slow
 def test_ctrl_c_during_a_long_replay_exits_130(finished):
     import signal
     import time
@@ -454,6 +457,7 @@ def test_ctrl_c_during_a_long_replay_exits_130(finished):
 # -- issue 23: a full disk during a checkpoint write ---------------------------------------
 
 
+@pytest.mark.slow
 def test_full_disk_during_a_checkpoint_write_is_one_line(tmp_path):
     import subprocess
 
@@ -582,6 +586,7 @@ def test_resume_of_a_finished_run_whose_checkpoints_were_deleted(finished, tmp_p
     assert "no checkpoint to resume" not in text
 
 
+@pytest.mark.slow
 def test_an_unreachable_coordinator_is_one_line(tmp_path):
     import os
     import socket
@@ -625,6 +630,7 @@ def test_an_unreachable_coordinator_is_one_line(tmp_path):
     assert time.perf_counter() - t < 60
 
 
+@pytest.mark.slow
 def test_resume_from_a_damaged_checkpoint_prints_only_its_warning(tmp_path):
     """orbax abandons reads in flight when one fails; their late reports stay off stderr
     (before: now and then several tracebacks, "Event loop is closed")."""
@@ -642,6 +648,7 @@ def test_resume_from_a_damaged_checkpoint_prints_only_its_warning(tmp_path):
     assert len(err.strip().splitlines()) == 1 and "is damaged" in err, err[-3000:]
 
 
+@pytest.mark.slow
 def test_one_writer_per_run_folder(tmp_path, capsys):
     # a second writer refuses in one line naming the holder; the lock of a SIGKILL'd holder
     # is free again and is taken over; readers take no lock

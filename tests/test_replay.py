@@ -50,6 +50,7 @@ def test_cli_renders_headless(run_dir, tmp_path, capsys):
     assert np.asarray(r.frames[0]).std() > 5  # a real picture, not a blank buffer
 
 
+@pytest.mark.slow
 def test_the_command_picks_an_offscreen_platform_itself(run_dir, tmp_path):
     """No display and no MUJOCO_GL (a new user's shell): the command picks EGL or OSMesa
     before anything imports mujoco, and renders."""

@@ -11,6 +11,8 @@ from cpgjax import cpg, experiments, physics, rbfn, trainer
 from cpgjax import halfcheetah as hc
 from cpgjax.config import Execution
 
+pytestmark = pytest.mark.slow  # MuJoCo Warp on a CPU compiles its kernels: see README, the fast set
+
 pw = pytest.importorskip("cpgjax.physics.warp", reason="warp-lang is not installed")
 
 
