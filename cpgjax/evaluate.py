@@ -27,7 +27,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from cpgjax import compiler, cpg, physics, rbfn
+from cpgjax import cpg, physics, rbfn
 from cpgjax.fields import Checked, setting
 from cpgjax.morphologies import HALF_CHEETAH
 
@@ -222,14 +222,10 @@ def rollout(
     return simulate(config, episodes(config, theta, key, set_index, fresh, history, noise_sigma))
 
 
-def _assessed_batch(config: EvalConfig, theta, key, set_index, noise_sigma) -> Outcome:
-    return rollout(config, theta, key, set_index, noise_sigma=noise_sigma)
-
-
-@functools.cache
-def _assessed():
+@functools.partial(jax.jit, static_argnums=0)
+def _assessed(config: EvalConfig, theta, key, set_index, noise_sigma) -> Outcome:
     """:func:`assess`'s batch, compiled once per configuration and shape (sigma an input)."""
-    return compiler.jit(_assessed_batch, static_argnums=0)
+    return rollout(config, theta, key, set_index, noise_sigma=noise_sigma)
 
 
 def assess(
@@ -257,7 +253,7 @@ def assess(
     idx = jnp.broadcast_to(jnp.arange(n_sets)[None, :, None], (s, n_sets, episodes)).reshape(-1)
     for j, sigma in enumerate(noise_levels):
         dataclasses.replace(ec, noise_sigma=float(sigma))  # the config's rule for a level
-        out = _assessed()(ec, theta, jax.random.fold_in(key, j), idx, jnp.float32(sigma))
+        out = _assessed(ec, theta, jax.random.fold_in(key, j), idx, jnp.float32(sigma))
         ret = jnp.reshape(out.ret, (s, n_sets, episodes))
         vel = jnp.reshape(out.velocity, (s, n_sets, episodes))
         for i, name in enumerate(sets):

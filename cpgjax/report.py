@@ -393,7 +393,7 @@ def gaits(records: list[Record], out: Path) -> dict[str, Path]:
                 file=sys.stderr,
             )
             return written
-        name = "fig4_gait" if body == "half_cheetah" else f"gait_{Path(body).stem}"
+        name = "fig4_gait" if body == "half_cheetah" else f"gait_{body}"
         written[body] = replay.write_strip(out / f"{name}.png", g.frames, title=f"{r.label} / EA")
         if body == "half_cheetah":
             replay.write_video(out / "gait.gif", g.frames)

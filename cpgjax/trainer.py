@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import compiler, evaluate
+from cpgjax import evaluate
 from cpgjax.algorithms import Algorithm, Metrics, registry
 from cpgjax.config import SEED_LIMIT, TrainConfig
 from cpgjax.fields import ConfigError, check_range
@@ -183,19 +183,19 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
 def _jitted(init_one, chunk_one, best_one, generations: int | None):
     """Seed-vmapped, jitted ``init``, ``run_chunk``, ``train``, ``best`` of per-seed functions."""
 
-    init_keys = compiler.jit(jax.vmap(init_one))
+    init_keys = jax.jit(jax.vmap(init_one))
 
     def init(seeds):
         return init_keys(seed_keys(seeds))
 
-    run_chunk = compiler.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
+    run_chunk = jax.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
 
     def train(seeds):
         if generations is None:
             raise ValueError("train() needs members of one length; the runner trains others")
         return run_chunk(init(seeds), generations)
 
-    return init_keys, init, run_chunk, train, compiler.jit(jax.vmap(best_one))
+    return init_keys, init, run_chunk, train, jax.jit(jax.vmap(best_one))
 
 
 def make_group(configs) -> Group:

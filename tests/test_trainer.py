@@ -192,11 +192,11 @@ def test_assess_compiles_once_for_every_noise_level_and_equals_a_direct_rollout(
     c = cfg("ea", exp="alternating_noisy", gens=1, steps=20, backend="mujoco")
     ec = c.eval_config
     thetas = jax.vmap(lambda k: evaluate.init_theta(k, ec))(jax.random.split(jax.random.key(1), 2))
-    evaluate._assessed().clear_cache()
+    evaluate._assessed.clear_cache()
     key = jax.random.key(7)
     rows = evaluate.assess(ec, thetas, key, episodes=2, noise_levels=(0.0, 0.05, 0.2))
     evaluate.assess(ec, thetas, jax.random.key(8), episodes=2, noise_levels=(0.1,))
-    assert evaluate._assessed()._cache_size() == 1  # one program: sigma is an input
+    assert evaluate._assessed._cache_size() == 1  # one program: sigma is an input
     # the same numbers, bit for bit, as the jitted rollout whose config carries the level
     n_sets = len(cpg.SET_NAMES)
     theta = jnp.repeat(jnp.repeat(thetas[:, None], n_sets, 1)[:, :, None], 2, 2).reshape(
