@@ -109,12 +109,15 @@ def replay(
     render_every: int = 0,
     size: tuple[int, int] = (240, 320),
     steps: int | None = None,
+    started=None,
 ) -> Replay:
     """Drive the body's Gymnasium environment with the policy; compare with cpgjax's return.
 
     ``member`` is the run's :class:`~cpgjax.config.TrainConfig`; the episode is one of its
     evaluations on ``cpg_set`` (``noise_sigma``: the run's unless given; ``steps`` too).
+    ``started()`` is called when everything is set up and the stepping begins.
     """
+    started = started or (lambda: None)
     import gymnasium as gym
     import jax
     import jax.numpy as jnp
@@ -142,7 +145,7 @@ def replay(
     )
     interrupts.check()
     if not morph.gym_id:  # a body file's model: MuJoCo itself is the client
-        return _replay_mujoco(morph, ep, ours, render_every, size)
+        return _replay_mujoco(morph, ep, ours, render_every, size, started)
     with physics.captured_warnings():  # gymnasium compiles the same XML: same deprecation note
         env = gym.make(morph.gym_id)
     env.reset(seed=key)
@@ -154,6 +157,7 @@ def replay(
     frames = []
     if render_every:
         renderer, camera = _renderer(env.unwrapped.model, size)
+    started()
     total, survived = 0.0, 0
     try:
         for t, a in enumerate(np.asarray(ep.actions[0])):
@@ -213,12 +217,13 @@ def step_rewards(morph, qpos0, qvel0, actions, render=None):
     return rewards, x() - x0
 
 
-def _replay_mujoco(morph, ep, ours: float, render_every: int, size) -> Replay:
+def _replay_mujoco(morph, ep, ours: float, render_every: int, size, started) -> Replay:
     """:func:`replay` for a body without a Gymnasium environment: :func:`step_rewards`."""
     frames: list = []
     renderer = camera = None
     if render_every:
         renderer, camera = _renderer(morph.model(), size)
+    started()
     step = iter(range(10**12))
 
     def render(d):
@@ -369,10 +374,11 @@ def _main(args: argparse.Namespace) -> int:
     theta, member = load_policy(args.run_dir, args.algorithm, o.seed_index)
     render = o.every if (args.video or args.strip) else 0
     steps = member.steps if o.steps is None else o.steps
-    print(f"cpgjax.replay: {member.label} seed index {o.seed_index}: stepping {member.morph.name}"
-          f" for {steps} steps", file=sys.stderr, flush=True)  # fmt: skip
+    text = f"cpgjax.replay: {member.label} seed index {o.seed_index}: stepping {member.morph.name}"
+    text += f" for {steps} steps"
     r = replay(theta, member, cpg_set=o.cpg_set, noise_sigma=o.noise_sigma, key=o.key,
-               render_every=render, steps=o.steps)  # fmt: skip
+               render_every=render, steps=o.steps,
+               started=lambda: print(text, file=sys.stderr, flush=True))  # fmt: skip
     print(f"{member.label} seed index {o.seed_index}, CPG set {o.cpg_set}")
     client = f"Gymnasium {r.gym_id}" if r.gym_id else "MuJoCo (mj_step)"
     print(f"  {client} return: {r.gym_return:.4f} ({r.steps} steps)")
