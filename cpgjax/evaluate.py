@@ -21,6 +21,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
+import threading
 from typing import NamedTuple
 
 import jax
@@ -30,6 +32,8 @@ from jax.flatten_util import ravel_pytree
 from cpgjax import cpg, physics, rbfn
 from cpgjax.fields import Checked, setting
 from cpgjax.morphologies import HALF_CHEETAH
+
+log = logging.getLogger(__name__)
 
 START_PHASES = ("random", "fixed")
 DELAY_LINES = ("history", "carried")
@@ -228,6 +232,49 @@ def _assessed(config: EvalConfig, theta, key, set_index, noise_sigma) -> Outcome
     return rollout(config, theta, key, set_index, noise_sigma=noise_sigma)
 
 
+def _assess_layout(config: EvalConfig, seeds: int, episodes: int, sets: tuple[str, ...]):
+    """:func:`assess`'s evaluation and the CPG set of each of its episodes ``[S * sets * E]``:
+    trained policies at random phases, whatever the training protocol's start phase; one
+    compiled program for every noise level (its sigma an input)."""
+    ec = dataclasses.replace(config, cpg_sets=sets, noise_sigma=0.0, start_phase="random")
+    n = len(sets)
+    idx = jnp.broadcast_to(jnp.arange(n)[None, :, None], (seeds, n, episodes)).reshape(-1)
+    return ec, idx
+
+
+def compile_assess(config: EvalConfig, seeds: int, *, episodes: int = 5,
+                   sets: tuple[str, ...] = cpg.SET_NAMES) -> None:  # fmt: skip
+    """Compile :func:`assess`'s program for ``seeds`` policies ahead of the call, which then
+    finds it compiled (the trainer runs this beside its own compile: a second core)."""
+    ec, idx = _assess_layout(config, seeds, episodes, sets)
+    if (ec, idx.shape) in _compiled:
+        return
+    _compiled.add((ec, idx.shape))
+    theta = jax.ShapeDtypeStruct((idx.shape[0], dim(ec)), jnp.float32)
+    _assessed.lower(ec, theta, jax.random.key(0), idx, jnp.float32(0.0)).compile()
+
+
+_compiled: set = set()
+"""The (evaluation, layout) pairs :func:`assess` compiled or began to (not compiled twice)."""
+
+
+def compile_assess_beside(configs, seeds: int, episodes: int) -> threading.Thread:
+    """:func:`compile_assess` of every distinct configuration, in a daemon thread (a failure
+    is left to :func:`assess` itself to report, where it would happen anyway)."""
+
+    def work():
+        for c in dict.fromkeys(configs):
+            try:
+                compile_assess(c, seeds, episodes=episodes)
+            except Exception as e:  # noqa: BLE001 - assess raises it where it matters
+                log.debug("final evaluation not compiled ahead: %s", e)
+                return
+
+    thread = threading.Thread(target=work, name="cpgjax-compile-assess", daemon=True)
+    thread.start()
+    return thread
+
+
 def assess(
     config: EvalConfig,
     thetas: jax.Array,
@@ -245,12 +292,10 @@ def assess(
     """
     s, d = thetas.shape
     rows = []
-    # trained policies at random phases, whatever the training protocol's start phase; one
-    # compiled program for every noise level (its sigma an input)
-    ec = dataclasses.replace(config, cpg_sets=sets, noise_sigma=0.0, start_phase="random")
+    ec, idx = _assess_layout(config, s, episodes, sets)
+    _compiled.add((ec, idx.shape))
     n_sets = len(sets)
     theta = jnp.broadcast_to(thetas[:, None, None], (s, n_sets, episodes, d)).reshape(-1, d)
-    idx = jnp.broadcast_to(jnp.arange(n_sets)[None, :, None], (s, n_sets, episodes)).reshape(-1)
     for j, sigma in enumerate(noise_levels):
         dataclasses.replace(ec, noise_sigma=float(sigma))  # the config's rule for a level
         out = _assessed(ec, theta, jax.random.fold_in(key, j), idx, jnp.float32(sigma))

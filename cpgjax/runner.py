@@ -28,7 +28,7 @@ from typing import Any
 import jax
 import numpy as np
 
-from cpgjax import checkpoints, distributed, interrupts, physics
+from cpgjax import checkpoints, distributed, evaluate, interrupts, physics
 from cpgjax import trainer as trainer_lib
 from cpgjax import versions as versions_lib
 from cpgjax.algorithms import registry
@@ -183,6 +183,8 @@ def run_parts(
                     stop if stop in interrupts.SIGNALS else None,
                 )
     program.report("end")
+    if program.ahead is not None:
+        program.ahead.join()  # no compile left running when the process ends
     return program.results
 
 
@@ -191,6 +193,7 @@ class _Program:
 
     def __init__(self, parts, seeds, execution, progress_fn, on_finished):
         self.seeds, self.execution = seeds, execution
+        self.ahead = None  # the thread compiling the final evaluation (evaluate.compile_assess)
         self.progress_fn, self.on_finished = progress_fn, on_finished
         self.members = tuple(m for p in parts for m in p.members)
         trainer_lib.check_group(self.members, same_generations=False)
@@ -244,6 +247,10 @@ class _Program:
                 t.versions = versions_lib.history_after_resume([], 0, "")
         if on_ready is not None:
             on_ready()
+        if jax.process_count() == 1:  # the final evaluation compiles beside the training's
+            self.ahead = evaluate.compile_assess_beside(
+                [m.eval_config for m in self.members], s, self.execution.eval_episodes
+            )
         fresh = [t for t in self.tracks if t.state is None]
         if fresh:
             states = self.group(tuple(i for t in fresh for i in _indices(t))).init(self.local)
