@@ -145,16 +145,16 @@ def is_path(body: str) -> bool:
 
 def _exists(path: str) -> None:
     """UsageError unless ``path`` is an existing body file or MJCF."""
+    from cpgjax import morphologies
+
+    allowed = (f"the path of a body file (.toml) or an MJCF model (.xml), or a built-in body "
+               f"({', '.join(morphologies.MORPHOLOGIES)})")  # fmt: skip
     if not path.lower().endswith(SUFFIXES):
-        raise UsageError(
-            f"body file {path} has suffix {os.path.splitext(path)[1]!r}; allowed: a body file "
-            "(.toml) or an MJCF model (.xml), or a built-in body (half_cheetah, ant, walker2d)"
-        )
+        suffix = os.path.splitext(path)[1]
+        raise UsageError(f"body file {path} has suffix {suffix!r}; allowed: {allowed}")
     if not os.path.isfile(path):
-        raise UsageError(
-            f"body file {path} does not exist (from {os.getcwd()}); allowed: the path of a body "
-            "file (.toml) or an MJCF model (.xml), or a built-in body (half_cheetah, ant, walker2d)"
-        )
+        where = f"from {os.getcwd()}"
+        raise UsageError(f"body file {path} does not exist ({where}); allowed: {allowed}")
 
 
 def _read_toml(path: str) -> dict:

@@ -33,8 +33,6 @@ from pathlib import Path  # noqa: E402
 
 BYTES_PER_EPISODE_STEP = 1024
 """A generous bound on the memory one episode-step of a batch costs (signal, kernels, actions)."""
-BUDGET_EXIT = interrupts.BUDGET_EXIT
-"""Exit code of a run stopped by ``--budget-minutes`` (resumable)."""
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -163,8 +163,7 @@ def refuse_gpu_gaps(morph, backend: str) -> None:
     if gaps:
         raise ValueError(
             f"backend {backend!r} cannot simulate {morph.name} ({morph.xml_path}) as MuJoCo C "
-            f"does: "
-            f"{'; '.join(gaps)}; use backend 'mujoco' (docs/morphologies.md)"
+            f"does: {'; '.join(gaps)}; use backend 'mujoco' (docs/morphologies.md)"
         )
 
 
