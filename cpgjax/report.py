@@ -87,6 +87,25 @@ class Record:
 
         return plots.rolling_mean(self.best[strategy], self.window)[:, -1]
 
+    def velocity(self, strategy: str) -> np.ndarray | None:
+        """Each seed's forward velocity (m/s) of its final best controller in the final
+        evaluation, averaged over the run's training CPG sets at its training noise (None:
+        unfinished, or a summary without per-seed velocities)."""
+        s = self.summary.algorithms.get(strategy) if self.summary else None
+        m = next((m for m in self.members if m.strategy == strategy), self.members[0])
+        rows = [r for r in (s.evaluation if s else None) or []
+                if r["cpg_set"] in m.cpg_sets and r["noise_sigma"] == m.noise_sigma]  # fmt: skip
+        if not rows or any("per_seed_velocity" not in r for r in rows):
+            return None
+        return np.mean([np.asarray(r["per_seed_velocity"], float) for r in rows], axis=0)
+
+    def measure(self, claim) -> dict[str, np.ndarray]:
+        """Per-seed values of ``claim``'s measure for each strategy that has them."""
+        if claim.measure == "reward":
+            return {s: self.final(s) for s in self.best}
+        found = {s: self.velocity(s) for s in self.best}
+        return {s: v for s, v in found.items() if v is not None}
+
 
 def discover(paths: list[Path]) -> list[Record]:
     """Every run folder under ``paths`` (:func:`cpgjax.folders.find`), sorted by path."""
@@ -111,35 +130,57 @@ def discover(paths: list[Path]) -> list[Record]:
 # -- tables ---------------------------------------------------------------------------------
 
 
-def _ci(s: dict | None) -> str:
+def _ci(s: dict | None, fmt: str = ".0f") -> str:
     if s is None or not np.isfinite(s["mean"]):
         return "—"
-    half = "" if not np.isfinite(s["ci95"]) else f" ± {s['ci95']:.0f}"
-    return f"{s['mean']:.0f}{half}"
+    half = "" if not np.isfinite(s["ci95"]) else f" ± {s['ci95']:{fmt}}"
+    return f"{s['mean']:{fmt}}{half}"
+
+
+def _one_run(claim, x: dict, fmt: str) -> list[str]:
+    """The one-run cells: prediction interval, share on the claimed side, verdict."""
+    o = x["one_run"]
+    span = (
+        "—"
+        if not np.isfinite(o["half"])
+        else f"{o['mean'] - o['half']:{fmt}} to {o['mean'] + o['half']:{fmt}}"
+    )  # noqa: E501
+    what = "pairs of seeds" if claim.b else "seeds"
+    return [span, f"{o['as_claimed']} of {o['of']} {what}", o["verdict"]]
 
 
 def claims_table(records: list[Record]) -> list[str]:
     """A row per claim and reading (Half Cheetah runs of the claim's experiment)."""
     lines = [
-        "| Fig. | claim | reading | seeds | EA / A | PI^BB / B | A − B | verdict | authors' log |",
-        "|---|---|---|---|---|---|---|---|---|",
+        "| Fig. | claim | reading | seeds | EA / A | PI^BB / B | A − B | verdict (mean) | "
+        "one run: 95 % prediction | runs as claimed | verdict (one run) | authors' run |",
+        "|---|---|---|---|---|---|---|---|---|---|---|---|",
     ]
     for c in claims.CLAIMS:
-        authors = claims.AUTHORS.get((c.experiment, c.a), "—")
+        value, text = claims.AUTHORS.get((c.experiment, c.a), (None, "—"))
+        if c.b:  # both of the authors' runs, where both are logged
+            other = claims.AUTHORS.get((c.experiment, c.b))
+            value, text = None, f"{text} against {other[1]}" if other and value else "—"
+        if c.measure != "reward":
+            value, text = None, "—"  # the authors' logs hold rewards only
+        fmt = ".0f" if c.measure == "reward" else ".2f"
+        what = f"{c.text} ({claims.MEASURES[c.measure]})" if c.measure != "reward" else c.text
         rows = []
         for r in records:
             if r.experiment == c.experiment and r.body == "half_cheetah":
-                x = claims.judge(c, {s: r.final(s) for s in r.best})
+                x = claims.judge(c, r.measure(c), authors=value)
                 if x is not None and r.summary is None:  # a claim is about the finished run
-                    x["verdict"] = "undecided (unfinished)"
+                    x["verdict"] = x["one_run"]["verdict"] = "undecided (unfinished)"
                 rows += [(r, x)] if x is not None else []
         if not rows:
             lines.append(
-                f"| {c.figure} | {c.text} | no run yet | 0 | | | | undecided | {authors} |"
+                f"| {c.figure} | {what} | no run yet | 0 | | | | undecided | | | | {text} |"
             )
         for r, x in rows:
-            cells = [c.figure, c.text, r.reading, x["n"], _ci(x["a"]), _ci(x["b"]),
-                     _ci(x["diff"]), x["verdict"], authors]  # fmt: skip
+            inside = x["one_run"]["authors_inside"]
+            mark = text if inside is None else f"{text}, {'inside' if inside else 'outside'}"
+            cells = [c.figure, what, r.reading, x["n"], _ci(x["a"], fmt), _ci(x["b"], fmt),
+                     _ci(x["diff"], fmt), x["verdict"], *_one_run(c, x, fmt), mark]  # fmt: skip
             lines.append("| " + " | ".join(map(str, cells)) + " |")
     return lines
 

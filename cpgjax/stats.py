@@ -1,4 +1,9 @@
-"""Confidence intervals over seeds: one definition for the CLI, the report and the figures.
+"""Intervals over seeds: one definition for the CLI, the report and the figures.
+
+The interval of the mean (:func:`ci95`, :func:`difference`) says where the average run
+lies; the prediction interval (:func:`prediction`, :func:`prediction_difference`) says
+where one more run would land, which is what a claim about a single run (a paper's
+curve) is tested against.
 
 A seed whose value is NaN (a diverged run) is left out of both the mean and the interval,
 and the count says how many seeds remain.
@@ -53,3 +58,30 @@ def difference(a, b) -> dict:
         df = (va + vb) ** 2 / (va**2 / (n[0] - 1) + vb**2 / (n[1] - 1))
     half = float(stats.t.ppf(0.975, df) * se) if se > 0 else 0.0
     return {"mean": float(a.mean() - b.mean()), "ci95": half, "n": list(n)}
+
+
+def prediction(x) -> float:
+    """Half-width of the 95% prediction interval for one more run around the mean of the
+    finite values of ``x``: ``t(0.975, n-1) * sd * sqrt(1 + 1/n)``; NaN with fewer than two."""
+    x = np.asarray(x, float)
+    ok = x[np.isfinite(x)]
+    n = len(ok)
+    if n < 2:
+        return float("nan")
+    return float(stats.t.ppf(0.975, n - 1) * ok.std(ddof=1) * np.sqrt(1 + 1 / n))
+
+
+def prediction_difference(a, b) -> float:
+    """Half-width of the 95% prediction interval of one run of ``a`` minus one run of ``b``
+    around ``mean(a) - mean(b)`` (independent samples; Welch-Satterthwaite degrees of
+    freedom on the variances of a single new run); NaN with fewer than two of either."""
+    a, b = (np.asarray(x, float) for x in (a, b))
+    a, b = a[np.isfinite(a)], b[np.isfinite(b)]
+    if min(len(a), len(b)) < 2:
+        return float("nan")
+    va = a.var(ddof=1) * (1 + 1 / len(a))
+    vb = b.var(ddof=1) * (1 + 1 / len(b))
+    if va + vb == 0:
+        return 0.0
+    df = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
+    return float(stats.t.ppf(0.975, df) * np.sqrt(va + vb))

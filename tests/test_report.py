@@ -46,6 +46,40 @@ def test_verdicts_by_their_rules(claim, finals, verdict):
     assert (row and row["verdict"]) == verdict
 
 
+def test_one_run_reading_by_hand():
+    # 1200 ± t(0.975, 2) 50 sqrt(1 + 1/3) = 1200 ± 248.4: the mean is above 1000, one run is not
+    row = claims.judge(ABOVE, {"ea": np.array([1150.0, 1200, 1250])}, authors=960.0)
+    half = sps.t.ppf(0.975, 2) * 50 * np.sqrt(4 / 3)
+    assert stats.prediction([1150.0, 1200, 1250]) == pytest.approx(half, rel=1e-12)
+    one = row["one_run"]
+    assert one["half"] == pytest.approx(half, rel=1e-12) and 248 < half < 249
+    assert row["verdict"] == "reproduced (provisional)"
+    assert one["verdict"] == "undecided (provisional)"
+    assert (one["as_claimed"], one["of"], one["authors_inside"]) == (3, 3, True)
+    assert (
+        claims.judge(ABOVE, {"ea": np.array([1150.0, 1200, 1250])}, 940.0)["one_run"][
+            "authors_inside"
+        ]
+        is False
+    )  # 1200 - 248.4 = 951.6
+    # a difference: every pair of an A seed and a B seed; 3 of the 4 have A below B
+    row = claims.judge(LESS, {"ea": np.array([1.0, 5]), "pibb": np.array([2.0, 6])})
+    assert (row["one_run"]["as_claimed"], row["one_run"]["of"]) == (3, 4)  # 1-2, 1-6, 5-6
+    va = vb = 8.0 * 1.5  # sample variance 8, times 1 + 1/2
+    df = (va + vb) ** 2 / (va**2 + vb**2)
+    assert row["one_run"]["half"] == pytest.approx(sps.t.ppf(0.975, df) * np.sqrt(va + vb))
+    assert row["one_run"]["authors_inside"] is None
+
+
+def test_locomotion_is_read_on_the_evaluated_velocity():
+    loco = next(c for c in claims.CLAIMS if "locomotion" in c.text)
+    assert loco.measure == "velocity"
+    # returns of 3-65 at about half a metre a second: the run moves; one seed near standstill
+    row = claims.judge(loco, {"pibb": np.array([0.44, 0.51, 0.47, 0.05])})
+    assert row["verdict"] == "undecided (provisional)"  # 0.37 ± 0.34
+    assert (row["one_run"]["as_claimed"], row["one_run"]["of"]) == (1, 4)
+
+
 def test_welch_interval_by_hand():
     a, b = np.array([1.0, 2, 3]), np.array([2.0, 4, 6])
     va, vb = 1.0 / 3, 4.0 / 3  # sample variances over n = 3
@@ -71,8 +105,13 @@ def test_report_decides_each_claim_of_a_run(finished, tmp_path):
                         "--no-render"]) == 0  # fmt: skip
     md = (tmp_path / "rep" / "results.md").read_text()
     rows = [line for line in md.splitlines() if line.startswith("| 7 |")]
-    assert len(rows) == 3 and all("`alternating_noisy`" in r for r in rows)
+    assert len(rows) == 4 and all("`alternating_noisy`" in r for r in rows)
     assert all("(provisional)" in r and "| 2 |" in r for r in rows)
+    # the locomotion claim on the final evaluation's velocity (two decimals, m/s)
+    (loco,) = [r for r in rows if "locomotion" in r]
+    cells = [c.strip() for c in loco.split("|")[1:-1]]
+    assert "m/s" in cells[1] and "." in cells[4] and cells[9].endswith("of 2 seeds")
+    assert "| 1140 against 51 (−39 at epoch 150) |" in md  # both authors' runs
     assert "| 5a | EA (fixed centres) below PI^BB | no run yet | 0 |" in md
     assert (tmp_path / "rep" / "fig7_alternating_noisy.png").read_bytes()[:4] == b"\x89PNG"
 
