@@ -180,6 +180,8 @@ class StudyRun:
     settings: tuple[tuple[str, Any], ...] = ()  # (strategy, its settings) where not default
     generations: int | None = None  # None: the experiment's
     question: str = ""  # what it decides
+    cpg_sets: tuple[str, ...] | None = None  # None: the experiment's
+    seeds: int | None = None  # None: the study's (a scaled-down call's --seeds overrides it)
 
     def members(self, backend: str, *, generations=None, steps=None, engine=None) -> tuple:
         exp = get(self.experiment)
@@ -191,6 +193,7 @@ class StudyRun:
                 protocol=self.protocol,
                 generations=generations or self.generations,
                 steps=steps,
+                cpg_sets=self.cpg_sets,
                 backend=backend,
                 engine=engine,
             )
@@ -232,6 +235,18 @@ def studies() -> dict[str, Study]:
             question="every switch as the authors' code",
         ),
         *(_authors_but(f) for f in dataclasses.fields(Protocol)),
+        StudyRun(
+            "authors_pibb_nominal_set", "alternating_noisy", strategies=("pibb",),
+            protocol=PROTOCOLS["authors-code"], cpg_sets=("nominal",),
+            question="PI^BB under noise on the nominal CPG set only, every switch as the "
+            "authors' code (their run_train.py's default, alt_cpgs False)",
+        ),
+        StudyRun(
+            "authors_pibb_30_seeds", "alternating_noisy", strategies=("pibb",),
+            protocol=PROTOCOLS["authors-code"], seeds=30,
+            question="how often one PI^BB run under the authors' reading ends as low as "
+            "theirs (51): 30 seeds",
+        ),
     )  # fmt: skip
     paper = tuple(
         StudyRun(e, e, question=f"Fig. {fig}")
@@ -270,7 +285,12 @@ def studies() -> dict[str, Study]:
         s.name: s
         for s in (
             Study("paper", "the paper's four experiments, EA and PI^BB", paper),
-            Study("noise", "what stalls PI^BB under noise: the protocol readings", noise),
+            Study(
+                "noise",
+                "EA and PI^BB under noise: the paper's reading, the authors' "
+                "code's, and each of its switches alone",
+                noise,
+            ),
             Study("readings", "the other protocol readings", readings),
             Study("strategies", "every registered strategy as a baseline", strategies),
             Study("bodies", "Ant and Walker2d", bodies),

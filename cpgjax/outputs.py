@@ -91,7 +91,10 @@ def write_experiment(
     rf.write_metrics(results)
     first = results[0].config
     try:
-        description = experiments.get(name).description
+        exp = experiments.get(name)
+        description = exp.description
+        if tuple(first.cpg_sets) != tuple(exp.cpg_sets):  # a study run's own sets
+            description += f"; here on the CPG sets {', '.join(first.cpg_sets)}"
     except ValueError:
         description = name
     protocol = first.protocol

@@ -69,11 +69,13 @@ class Record:
     @property
     def reading(self) -> str:
         m = self.members[0]
-        bits = [
-            self.protocol.name(),
-            self.run.backend,
-            f"{m.generations} gens (window {self.window})",
-        ]
+        from cpgjax import experiments
+
+        bits = [self.protocol.name()]
+        known = experiments.EXPERIMENTS.get(self.experiment)
+        if known and tuple(m.cpg_sets) != tuple(known.cpg_sets):  # a run's own CPG sets
+            bits.append(f"CPG sets {'+'.join(m.cpg_sets)}")
+        bits += [self.run.backend, f"{m.generations} gens (window {self.window})"]
         done = next(iter(self.best.values())).shape[1]
         return f"`{self.label}`: " + ", ".join(bits) + ("" if self.summary else f", at {done}")
 

@@ -136,8 +136,9 @@ def plan(
             engine, why = physics.fallback(morphologies.get(r.body()), backend, reason)
         members = r.members(engine, generations=generations, steps=steps,
                             engine=options)  # fmt: skip
+        n = r.seeds if r.seeds and seeds == SEEDS else seeds  # a run's own, at full scale
         cfg = config_lib.RunConfig(
-            name=r.name, members=members, seed=seed, seeds=seeds, backend_reason=why,
+            name=r.name, members=members, seed=seed, seeds=n, backend_reason=why,
             execution=execution,
         )  # fmt: skip
         folder = root / engine / r.name
@@ -283,10 +284,10 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
     deadline = None if budget_minutes is None else time.monotonic() + 60 * budget_minutes
     finished = 0
     programs: dict[tuple, list[Planned]] = {}
-    for p in todo:
+    for p in todo:  # the members of a program share their seeds
         m = p.config.members[0]
-        programs.setdefault((m.body, m.steps, m.backend), []).append(p)
-    for (body, steps, _), group in programs.items():
+        programs.setdefault((m.body, m.steps, m.backend, p.config.seeds), []).append(p)
+    for (body, steps, _, _), group in programs.items():
         interrupts.check()
         if deadline is not None and time.monotonic() > deadline:
             raise runner.Interrupted("the budget is spent; continue with the same command")

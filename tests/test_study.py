@@ -85,7 +85,20 @@ def test_study_list_and_refusals(tmp_path, capsys):
     for run in experiments.study("noise").runs:
         assert run.name in text
     assert "150,100,000" in text and "all" in text  # EA 10.01 M + PI^BB 5 M env steps x 10 seeds
-    assert len(experiments.study("noise").runs) == 3 + len(Protocol.__dataclass_fields__)
+    assert len(experiments.study("noise").runs) == 5 + len(Protocol.__dataclass_fields__)
+    # PI^BB alone at 30 seeds (10 rollouts of 1000 steps, 500 epochs), and on the nominal set
+    rows = {line.split()[1]: line for line in text.splitlines() if line.startswith("noise ")}
+    assert "150,000,000" in rows["authors_pibb_30_seeds"]
+    assert "50,000,000" in rows["authors_pibb_nominal_set"]
+    for seeds, want in ((10, 30), (1, 1)):  # a scaled-down call's --seeds applies to every run
+        (p,) = study.plan(experiments.study("noise"), tmp_path, "mujoco", "test", seeds=seeds,
+                          only={"authors_pibb_30_seeds"})  # fmt: skip
+        assert p.config.seeds == want
+    (p,) = study.plan(experiments.study("noise"), tmp_path, "mujoco", "test",
+                      only={"authors_pibb_nominal_set"})  # fmt: skip
+    assert [(m.strategy, m.cpg_sets, m.noise_sigma) for m in p.config.members] == [
+        ("pibb", ("nominal",), 0.05)
+    ]
     for args, words in (
         (["walk"], "unknown study 'walk'; allowed: all, paper, noise"),
         (["paper,walk", "--list"], "unknown study 'walk'"),
