@@ -198,6 +198,34 @@ def _jitted(init_one, chunk_one, best_one, generations: int | None):
     return init_keys, init, run_chunk, train, jax.jit(jax.vmap(best_one))
 
 
+BUILT_KEPT = 8
+"""Programs a process keeps built (:func:`_once`): a second run of the same
+configurations in one process (a notebook, a test suite, a study after a run) reuses the
+jitted functions, so XLA does not compile them again."""
+
+_built: dict = {}
+
+
+def _once(key, build):
+    """``build()``, or what it returned before for ``key`` (the newest BUILT_KEPT kept)."""
+    try:
+        hash(key)
+    except TypeError:  # a configuration holding something unhashable: built every time
+        return build()
+    if key in _built:
+        _built[key] = _built.pop(key)  # the newest again
+        return _built[key]
+    made = _built[key] = build()
+    while len(_built) > BUILT_KEPT:
+        _built.pop(next(iter(_built)))
+    return made
+
+
+def forget() -> None:
+    """Drop the programs kept built: the next build of any configuration compiles anew."""
+    _built.clear()
+
+
 def make_group(configs) -> Group:
     """Build the jitted, seed-vmapped trainer of several configurations trained together.
 
@@ -208,24 +236,32 @@ def make_group(configs) -> Group:
     different lengths together while they overlap).
     """
     configs = check_group(configs, same_generations=False)
-    algs, init_one, chunk_one, best_one = _group_functions(configs)
-    lengths = {c.generations for c in configs}
-    gens = lengths.pop() if len(lengths) == 1 else None
-    return Group(configs, algs, *_jitted(init_one, chunk_one, best_one, gens))
+
+    def build() -> Group:
+        algs, init_one, chunk_one, best_one = _group_functions(configs)
+        lengths = {c.generations for c in configs}
+        gens = lengths.pop() if len(lengths) == 1 else None
+        return Group(configs, algs, *_jitted(init_one, chunk_one, best_one, gens))
+
+    return _once(("group", configs), build)
 
 
 def make_train(config: TrainConfig) -> Trainer:
     """Build the jitted, seed-vmapped trainer for ``config`` (a group of one)."""
-    (alg,), init_one, chunk_one, best_one = _group_functions((config,))
 
-    def chunk_single(state, n: int):
-        states, metrics = chunk_one((state,), n)
-        return states[0], metrics[0]
+    def build() -> Trainer:
+        (alg,), init_one, chunk_one, best_one = _group_functions((config,))
 
-    fns = _jitted(
-        lambda k: init_one(k)[0], chunk_single, lambda s: best_one((s,))[0], config.generations
-    )
-    return Trainer(config, alg, *fns)
+        def chunk_single(state, n: int):
+            states, metrics = chunk_one((state,), n)
+            return states[0], metrics[0]
+
+        fns = _jitted(
+            lambda k: init_one(k)[0], chunk_single, lambda s: best_one((s,))[0], config.generations
+        )
+        return Trainer(config, alg, *fns)
+
+    return _once(("train", config), build)
 
 
 def metrics_to_numpy(m: Metrics) -> dict[str, np.ndarray]:

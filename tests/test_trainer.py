@@ -19,12 +19,26 @@ def test_same_seed_bit_identical_and_chunking_invisible(alg):
     tr = trainer.make_train(cfg(alg))
     s1, m1 = tr.train([3, 4])
     s2, m2 = tr.run_chunk(tr.run_chunk(tr.init([3, 4]), 2)[0], 4)
+    trainer.forget()  # built and compiled anew
     tr_again = trainer.make_train(cfg(alg))
+    assert tr_again is not tr
     s3, m3 = tr_again.train([3, 4])
     np.testing.assert_array_equal(np.asarray(m1.best), np.asarray(m3.best))
     np.testing.assert_array_equal(np.asarray(m1.best)[:, 2:], np.asarray(m2.best))
     np.testing.assert_array_equal(np.asarray(tr.best(s1)), np.asarray(tr.best(s2)))
     np.testing.assert_array_equal(np.asarray(tr.best(s1)), np.asarray(tr_again.best(s3)))
+
+
+def test_a_second_build_of_the_same_configurations_is_the_first():
+    a = trainer.make_group([cfg("ea"), cfg("pibb")])
+    assert trainer.make_group((cfg("ea"), cfg("pibb"))) is a  # compiled once per process
+    assert trainer.make_group([cfg("pibb"), cfg("ea")]) is not a
+    assert trainer.make_train(cfg("ea")) is trainer.make_train(cfg("ea"))
+    others = [trainer.make_train(cfg("ea", gens=g)) for g in range(1, trainer.BUILT_KEPT + 1)]
+    assert trainer.make_train(cfg("ea", gens=trainer.BUILT_KEPT)) is others[-1]
+    assert trainer.make_group([cfg("ea"), cfg("pibb")]) is not a  # the oldest went first
+    trainer.forget()
+    assert trainer.make_train(cfg("ea", gens=1)) is not others[0]
 
 
 def test_seeds_differ_and_shapes():
