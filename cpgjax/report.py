@@ -2,7 +2,8 @@
 
 ``python -m cpgjax.report PATH... [--out DIR] [--markdown FILE]`` reads every run folder
 under the given paths (any folder written by ``python -m cpgjax.run`` or
-``python -m cpgjax.study``: its config.json and metrics.csv; summary.json once finished),
+``python -m cpgjax.study``: its configuration and metrics; its summary once finished,
+  all read through :class:`cpgjax.folders.RunFolder`),
 and writes ``results.md`` and its figures:
 
 - for every claim of the paper (Figs. 5a, 5b, 6, 7; EA against PI^BB under noise) a row

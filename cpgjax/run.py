@@ -4,7 +4,7 @@ Every strategy of the run (the paper's EA and PI^BB by default) trains every see
 once, all of them in one batched physics call per generation; then the best policy of
 each seed is evaluated on every CPG set with and without noise, and the output folder
 gets ``metrics.csv``, ``reward_curve.png``, ``best_params_<strategy>.npz``,
-``summary.json``, ``config.json`` (the run's configuration tree, :mod:`cpgjax.config`)
+its summary, ``config.json`` (the run's configuration tree, :mod:`cpgjax.config`)
 and ``checkpoints/``.  ``python -m cpgjax.run all`` trains the paper's four experiments
 together the same way, writes each into ``--out/<experiment>`` (default ``runs/``) and then
 the report (:mod:`cpgjax.report`).
@@ -218,8 +218,8 @@ def _train(args, run, out: Path, main: bool) -> int:
             if main:
                 print(
                     f"cpgjax: {out} holds a finished run ({done} generations, says its "
-                    "summary.json) but no checkpoint (checkpoints/ was deleted); training it "
-                    "again: starting from generation 0",
+                    f"{folders.SUMMARY_FILE}) but no checkpoint (checkpoints/ was deleted); "
+                    "training it again: starting from generation 0",
                     flush=True,
                 )
     t0 = time.perf_counter()

@@ -18,7 +18,7 @@ one body (and episode length) as one program, one batched physics call per gener
 (:func:`cpgjax.runner.run_parts`), each run in its own folder
 ``OUT/<study>/<backend>/<run>/`` (default ``OUT``: ``results``) with its config.json,
 metrics.csv, and its newest verified checkpoint while unfinished; a finished run gets
-summary.json and its best parameters (no images) and is skipped from then on.
+its summary and its best parameters (no images) and is skipped from then on.
 ``--budget-minutes`` stops cleanly with checkpoints; the next call, on this machine or
 another given a copy of the folder, continues exactly.  Runs made on different backends
 live in different folders and never resume one another.  ``--list`` prints each run's

@@ -3,7 +3,7 @@
 A run's numbers are a function of its configuration *and* of these: MuJoCo's C engine,
 MuJoCo Warp and MJX change their arithmetic between releases, and XLA compiles float32
 code for the host's vector instruction set (a wider one sums in another order).  Every
-checkpoint and summary.json records :func:`record`; a resume under another record says so
+checkpoint and run summary records :func:`record`; a resume under another record says so
 in one line (:func:`change`) and goes on: the run is then valid, but not a bit copy.
 
 The *tested set* is ``constraints.txt`` beside this module: the exact versions CI installed
