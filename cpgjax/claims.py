@@ -71,7 +71,7 @@ CLAIMS = (
         "below",
         "pibb",
         value=51,
-    ),  # how often one run fails as theirs did  # fmt: skip
+    ),  # how often one run fails as theirs did
     Claim("7", "alternating_noisy", "EA beats PI^BB under noise", "greater", "ea", "pibb"),
 )
 

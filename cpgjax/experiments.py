@@ -153,6 +153,14 @@ def get(name: str) -> Experiment:
     return EXPERIMENTS[name]
 
 
+def own_cpg_sets(member: TrainConfig) -> tuple[str, ...] | None:
+    """``member``'s CPG sets where they are not its experiment's (a study run's own), else None."""
+    known = EXPERIMENTS.get(member.experiment)
+    if known is None or tuple(member.cpg_sets) == tuple(known.cpg_sets):
+        return None
+    return tuple(member.cpg_sets)
+
+
 def config(name: str, strategy: str = "ea", **overrides) -> TrainConfig:
     """``get(name).config(strategy, **overrides)``: the shorthand."""
     return get(name).config(strategy, **overrides)

@@ -91,10 +91,9 @@ def write_experiment(
     rf.write_metrics(results)
     first = results[0].config
     try:
-        exp = experiments.get(name)
-        description = exp.description
-        if tuple(first.cpg_sets) != tuple(exp.cpg_sets):  # a study run's own sets
-            description += f"; here on the CPG sets {', '.join(first.cpg_sets)}"
+        description = experiments.get(name).description
+        if own := experiments.own_cpg_sets(first):
+            description += f"; here on the CPG sets {', '.join(own)}"
     except ValueError:
         description = name
     protocol = first.protocol

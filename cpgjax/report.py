@@ -73,9 +73,8 @@ class Record:
         from cpgjax import experiments
 
         bits = [self.protocol.name()]
-        known = experiments.EXPERIMENTS.get(self.experiment)
-        if known and tuple(m.cpg_sets) != tuple(known.cpg_sets):  # a run's own CPG sets
-            bits.append(f"CPG sets {'+'.join(m.cpg_sets)}")
+        if own := experiments.own_cpg_sets(m):
+            bits.append(f"CPG sets {'+'.join(own)}")
         bits += [self.run.backend, f"{m.generations} gens (window {self.window})"]
         done = next(iter(self.best.values())).shape[1]
         return f"`{self.label}`: " + ", ".join(bits) + ("" if self.summary else f", at {done}")
@@ -147,7 +146,7 @@ def _one_run(claim, x: dict, fmt: str) -> list[str]:
         "—"
         if not np.isfinite(o["half"])
         else f"{o['mean'] - o['half']:{fmt}} to {o['mean'] + o['half']:{fmt}}"
-    )  # noqa: E501
+    )
     what = "pairs of seeds" if claim.b else "seeds"
     return [span, f"{o['as_claimed']} of {o['of']} {what}", o["verdict"]]
 

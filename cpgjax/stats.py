@@ -52,12 +52,17 @@ def difference(a, b) -> dict:
     if min(n) < 2:
         mean = float(a.mean() - b.mean()) if min(n) else float("nan")
         return {"mean": mean, "ci95": float("nan"), "n": list(n)}
-    va, vb = a.var(ddof=1) / n[0], b.var(ddof=1) / n[1]
-    se = np.sqrt(va + vb)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        df = (va + vb) ** 2 / (va**2 / (n[0] - 1) + vb**2 / (n[1] - 1))
-    half = float(stats.t.ppf(0.975, df) * se) if se > 0 else 0.0
+    half = _welch(a.var(ddof=1) / n[0], b.var(ddof=1) / n[1], n)
     return {"mean": float(a.mean() - b.mean()), "ci95": half, "n": list(n)}
+
+
+def _welch(va: float, vb: float, n: tuple[int, int]) -> float:
+    """Half-width ``t(0.975, df) * sqrt(va + vb)`` of two variance terms from samples of
+    sizes ``n``, with Welch-Satterthwaite degrees of freedom; 0 when both are 0."""
+    if va + vb == 0:
+        return 0.0
+    df = (va + vb) ** 2 / (va**2 / (n[0] - 1) + vb**2 / (n[1] - 1))
+    return float(stats.t.ppf(0.975, df) * np.sqrt(va + vb))
 
 
 def prediction(x) -> float:
@@ -79,9 +84,5 @@ def prediction_difference(a, b) -> float:
     a, b = a[np.isfinite(a)], b[np.isfinite(b)]
     if min(len(a), len(b)) < 2:
         return float("nan")
-    va = a.var(ddof=1) * (1 + 1 / len(a))
-    vb = b.var(ddof=1) * (1 + 1 / len(b))
-    if va + vb == 0:
-        return 0.0
-    df = (va + vb) ** 2 / (va**2 / (len(a) - 1) + vb**2 / (len(b) - 1))
-    return float(stats.t.ppf(0.975, df) * np.sqrt(va + vb))
+    n = (len(a), len(b))
+    return _welch(a.var(ddof=1) * (1 + 1 / n[0]), b.var(ddof=1) * (1 + 1 / n[1]), n)
