@@ -135,6 +135,11 @@ class Protocol(Checked):
         return near if not d else f"{near} but {', '.join(d)}"
 
 
+EVALUATION_SWITCHES = ("noise", "noise_start", "start_phase", "delay_line", "initial_clamp")
+"""The protocol switches every strategy trains on: the evaluation's and the initial
+parameters' clamp (:func:`cpgjax.evaluate.init_theta`); the others are the algorithm's own
+(:attr:`cpgjax.algorithms.registry.Strategy.switches`)."""
+
 PROTOCOLS: dict[str, Protocol] = {
     "paper": Protocol(),
     "authors-code": Protocol(

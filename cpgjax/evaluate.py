@@ -275,13 +275,22 @@ def compile_assess_beside(configs, seeds: int, episodes: int) -> threading.Threa
     return thread
 
 
+NOISE_LEVELS = (0.0, 0.05)
+"""The noise levels of the final evaluation (:func:`assess`)."""
+
+
+def assess_env_steps(config: EvalConfig, seeds: int, episodes: int = 5) -> int:
+    """Env steps of :func:`assess` for ``seeds`` policies (every CPG set and noise level)."""
+    return seeds * len(cpg.SET_NAMES) * episodes * len(NOISE_LEVELS) * config.steps
+
+
 def assess(
     config: EvalConfig,
     thetas: jax.Array,
     key: jax.Array,
     *,
     episodes: int = 5,
-    noise_levels: tuple[float, ...] = (0.0, 0.05),
+    noise_levels: tuple[float, ...] = NOISE_LEVELS,
     sets: tuple[str, ...] = cpg.SET_NAMES,
 ) -> list[dict]:
     """Evaluate trained policies ``thetas[S, D]`` on every CPG set and noise level.

@@ -9,6 +9,9 @@ seed the best and mean return of each generation, and env steps per second.
 
 from __future__ import annotations
 
+import json
+import os
+import time
 from collections.abc import Callable
 from pathlib import Path
 
@@ -29,11 +32,17 @@ def combine(*fns: Callable | None) -> Callable:
     return call
 
 
-def console(label: str | None = None, enabled: bool = True) -> Callable:
-    """A tqdm bar: generations done, each member's best of the last generation, env steps/s."""
+def console(label: str | None = None, enabled: bool = True, eval_episodes: int = 5) -> Callable:
+    """A tqdm bar: generations done, each member's best of the last generation, env steps/s,
+    and the time left with the final evaluation (``eval_episodes``: its episodes per set).
+
+    While the program compiles, the bar says so, with an estimate from the last program
+    compiled on this host (:func:`compile_estimate`); the time it took is remembered.
+    """
     from tqdm.auto import tqdm
 
     bar = []
+    started = {}
 
     def call(e) -> None:
         if e.kind == "start":
@@ -44,9 +53,14 @@ def console(label: str | None = None, enabled: bool = True) -> Callable:
                      dynamic_ncols=True, leave=True)
             )  # fmt: skip
             if e.done < e.total:
-                bar[0].set_postfix_str(f"compiling the program for {worlds(e):,} worlds "
+                started["at"] = time.perf_counter()
+                about = compile_estimate(e)
+                about = f", about {about:.0f} s" if about is not None else ""
+                bar[0].set_postfix_str(f"compiling the program for {worlds(e):,} worlds{about} "
                                        "(the first chunk waits for it)")  # fmt: skip
         elif e.kind == "chunk" and bar:
+            if "at" in started:  # the first chunk: compile, initialisation and the chunk
+                remember_compile(e, time.perf_counter() - started.pop("at"))
             bar[0].update(e.done - bar[0].n)
             last = e.best[:, :, -1]
             text = " ".join(
@@ -54,7 +68,9 @@ def console(label: str | None = None, enabled: bool = True) -> Callable:
                 for i, m in enumerate(e.members)
                 if np.isfinite(last[i]).any()
             )
-            bar[0].set_postfix_str(text[:60] + f" | {e.rate:,.0f} steps/s")
+            left = seconds_left(e, bar[0].format_dict, eval_episodes)
+            left = f" | {_duration(left)} left with the final evaluation" if left else ""
+            bar[0].set_postfix_str(text[:60] + f" | {e.rate:,.0f} steps/s" + left)
         elif e.kind == "end" and bar:
             bar[0].close()
 
@@ -65,7 +81,76 @@ def worlds(e) -> int:
     """Episodes per generation of an event's members, all seeds: the width of each call."""
     from cpgjax import trainer
 
+    if e.worlds:  # what the loop simulates (a state shared by members once)
+        return e.worlds
     return sum(trainer.build_algorithm(m).evaluations_per_step for m in e.members) * len(e.seeds)
+
+
+def seconds_left(e, bar: dict, eval_episodes: int) -> float | None:
+    """The training's time left at the bar's rate (generations a second, ``bar``: tqdm's
+    ``format_dict``) plus the final evaluation's env steps at the last chunk's env steps a
+    second (``e.rate``); None before there is a rate."""
+    from cpgjax import evaluate
+
+    rate = bar.get("rate") or (bar["n"] - bar.get("initial", 0)) / max(bar["elapsed"], 1e-9)
+    if not rate or not e.rate:
+        return None
+    ev = sum(evaluate.assess_env_steps(m.eval_config, len(e.seeds), eval_episodes)
+             for m in e.members)  # fmt: skip
+    return max(e.total - e.done, 0) / rate + ev / e.rate
+
+
+def _duration(seconds: float) -> str:
+    if seconds < 120:
+        return f"{seconds:.0f} s"
+    if seconds < 7200:
+        return f"{seconds / 60:.0f} min"
+    return f"{seconds / 3600:.1f} h"
+
+
+COMPILES_FILE = "compile_seconds.json"
+"""Where the console remembers how long this host's last program took to compile, per
+engine and body (a user cache: ``$XDG_CACHE_HOME/cpgjax``, else ``~/.cache/cpgjax``)."""
+
+
+def _compiles_path() -> Path:
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cpgjax" / COMPILES_FILE
+
+
+def _compile_key(e) -> str:
+    m = e.members[0]
+    return f"{m.backend} {m.body}"
+
+
+def compile_estimate(e) -> float | None:
+    """Seconds the program of ``e``'s members should take to compile on this host: the last
+    program's seconds per distinct member (:func:`remember_compile`) times this one's; None
+    when this host has compiled none for this engine and body."""
+    from cpgjax import trainer
+
+    try:
+        per = json.loads(_compiles_path().read_text())[_compile_key(e)]
+        return float(per) * len(trainer.distinct(e.members))
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def remember_compile(e, seconds: float) -> None:
+    """Keep ``seconds`` (a program's compile, initialisation and first chunk) per distinct
+    member for :func:`compile_estimate`; a cache that cannot be written is left alone."""
+    from cpgjax import io, trainer
+
+    path = _compiles_path()
+    try:
+        known = json.loads(path.read_text())
+        known = known if isinstance(known, dict) else {}
+    except (OSError, ValueError):
+        known = {}
+    known[_compile_key(e)] = seconds / max(len(trainer.distinct(e.members)), 1)
+    try:
+        io.write_json(path, known)
+    except OSError:
+        pass
 
 
 def evaluation(total: int, label: str, enabled: bool = True):

@@ -207,7 +207,10 @@ def _train(args, run, out: Path, main: bool) -> int:
 
     deadline = None if args.budget_minutes is None else time.monotonic() + 60 * args.budget_minutes
     member_folders = folders.experiment_folders(run, out)
-    fns = [progress.console(enabled=not args.quiet), progress.metrics_csv([member_folders])]
+    fns = [
+        progress.console(enabled=not args.quiet, eval_episodes=run.execution.eval_episodes),
+        progress.metrics_csv([member_folders]),
+    ]
     if run.execution.tensorboard:
         fns.append(progress.tensorboard(out / "tensorboard"))
     resume = args.resume

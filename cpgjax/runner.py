@@ -90,6 +90,7 @@ class Event:
     rate: float = 0.0  # env steps per second of the last chunk
     env_steps: np.ndarray | None = None  # [M, G] cumulative env steps per seed
     part: int | None = None
+    worlds: int = 0  # episodes a generation simulates, all seeds (0: not told)
 
     def member_done(self, i: int) -> int:
         return min(self.best.shape[-1], self.members[i].generations)
@@ -214,17 +215,47 @@ class _Program:
                 )
             devices = 1
         self.devices = distributed.devices_for(len(self.local), devices)
-        self.groups: dict[tuple[int, ...], trainer_lib.Group] = {}
+        self.groups: dict[tuple, trainer_lib.Group] = {}
+        self.same = tuple(range(len(self.members)))  # shared states: set by start()
         self.algorithms = self.group(tuple(range(len(self.members)))).algorithms
         self.total = sum(t.part.generations for t in self.tracks)
         self.results: list[list[RunResult] | None] = [None] * len(parts)
         self.warned: set = set()
 
     def group(self, active: tuple[int, ...]) -> trainer_lib.Group:
-        """The compiled group of these members (built once)."""
-        if active not in self.groups:
-            self.groups[active] = trainer_lib.make_group([self.members[i] for i in active])
-        return self.groups[active]
+        """The compiled group of these members (built once), each state that
+        :meth:`sharing` found equal to another's trained once."""
+        same = self.same_among(active)
+        if (active, same) not in self.groups:
+            members = [self.members[i] for i in active]
+            self.groups[active, same] = trainer_lib.make_group(members, same)
+        return self.groups[active, same]
+
+    def same_among(self, active: tuple[int, ...]) -> tuple[int, ...]:
+        """:attr:`same` for the members ``active`` (positions among them)."""
+        first: dict[int, int] = {}
+        return tuple(first.setdefault(self.same[i], p) for p, i in enumerate(active))
+
+    def sharing(self) -> tuple[int, ...]:
+        """Each member's first earlier member of the same essence at the same generation
+        whose state is equal to its own (a fresh one: one started with it), else itself:
+        those compute the same numbers, and a chunk trains them once
+        (:func:`cpgjax.trainer.make_group`'s ``same``)."""
+        if jax.process_count() > 1:
+            return tuple(range(len(self.members)))
+        essences = [trainer_lib.essence(m) for m in self.members]
+        owner = [(t, j) for t in self.tracks for j in range(len(t.part.members))]
+        same: list[int] = []
+        for i, (t, j) in enumerate(owner):
+            same.append(i)
+            for k in range(i):
+                u, q = owner[k]
+                if same[k] == k and essences[k] == essences[i] and u.done == t.done and (
+                    _equal_states(u.state, q, t.state, j)
+                ):
+                    same[i] = k
+                    break
+        return tuple(same)
 
     @property
     def unfinished(self) -> list[_Track]:
@@ -251,6 +282,8 @@ class _Program:
             self.ahead = evaluate.compile_assess_beside(
                 [m.eval_config for m in self.members], s, self.execution.eval_episodes
             )
+        self.same = self.sharing()
+        self.report("start")  # before the first compile: the bar says it compiles
         fresh = [t for t in self.tracks if t.state is None]
         if fresh:
             states = self.group(tuple(i for t in fresh for i in _indices(t))).init(self.local)
@@ -261,7 +294,6 @@ class _Program:
         for t in self.tracks:
             t.state = list(distributed.shard_seeds(tuple(t.state), self.devices))
             t.t0 = now - (float(t.wall[-1]) if len(t.wall) else 0.0)
-        self.report("start")
         for t in self.tracks:
             if not t.unfinished:
                 self.finish(t)
@@ -286,11 +318,17 @@ class _Program:
             t.wall = np.concatenate([t.wall, np.linspace(t_start, t_end, n + 1)[1:] - t.t0])
             t.chunks += 1
             _warn_dead(t, ms[mine], list(self.local), n, self.warned)
-        episodes = sum(self.algorithms[i].evaluations_per_step for i in idx)
+        episodes = self.width(idx)
         steps = n * episodes * self.members[0].steps * len(self.seeds)
         self.report("chunk", rate=steps / max(t_end - t_start, 1e-9))
         self._active = active
         return n
+
+    def width(self, idx: tuple[int, ...]) -> int:
+        """Episodes a generation of the members ``idx`` simulates per seed (shared once)."""
+        same = self.same_among(idx)
+        return sum(self.algorithms[i].evaluations_per_step
+                   for p, i in enumerate(idx) if same[p] == p)  # fmt: skip
 
     def after_chunk(self, n: int, stopping: bool) -> None:
         """Checkpoint the parts that are due (or all, when stopping); finish the finished."""
@@ -310,8 +348,9 @@ class _Program:
                 [x.best[:, :, -1:] if x.done else np.full((*x.best.shape[:2], 1), np.nan)
                  for x in self.tracks]
             )  # fmt: skip
+            active = tuple(i for x in self.unfinished for i in _indices(x))
             event = Event(kind, done, self.total, self.members, self.seeds, last, last,
-                          np.zeros(1), rate)  # fmt: skip
+                          np.zeros(1), rate, worlds=self.width(active) * len(self.seeds))  # fmt: skip
         else:
             steps = np.stack([self.env_steps(t, j) for j in range(len(t.part.members))])
             event = Event(kind, t.done, t.part.generations, t.part.members, self.seeds, t.best,
@@ -372,6 +411,18 @@ def _resume(t: _Track, own: trainer_lib.Group, seeds, block):
             f"{t.part.generations}; allowed: --generations >= {t.done}"
         )
     return jax.tree_util.tree_map(lambda x: x[block], state)
+
+
+def _equal_states(a, i: int, b, j: int) -> bool:
+    """Whether member ``i`` of the states ``a`` equals member ``j`` of ``b`` bit for bit
+    (None: a part not started yet, equal to another such)."""
+    if a is None or b is None:
+        return a is None and b is None
+    x, y = jax.tree_util.tree_leaves(a[i]), jax.tree_util.tree_leaves(b[j])
+    return len(x) == len(y) and all(
+        np.asarray(p).dtype == np.asarray(q).dtype and np.array_equal(np.asarray(p), np.asarray(q))
+        for p, q in zip(x, y, strict=True)
+    )
 
 
 def _why(stop: str) -> str:

@@ -16,6 +16,7 @@ Randomness is a function of ``(seed, generation)`` only, so a run split into chu
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 from typing import Any, NamedTuple
 
@@ -25,7 +26,7 @@ import numpy as np
 
 from cpgjax import evaluate
 from cpgjax.algorithms import Algorithm, Metrics, registry
-from cpgjax.config import SEED_LIMIT, TrainConfig
+from cpgjax.config import EVALUATION_SWITCHES, SEED_LIMIT, Protocol, TrainConfig
 from cpgjax.fields import ConfigError, check_range
 
 __all__ = ["Group", "TrainConfig", "TrainState", "Trainer", "make_group", "make_train"]
@@ -39,8 +40,38 @@ class TrainState(NamedTuple):
     generation: jax.Array  # [] int32 generations done
 
 
+def essence(config: TrainConfig) -> TrainConfig:
+    """``config`` with what does not change its numbers at fixed values: its experiment
+    label, and every protocol switch that neither the evaluation nor its strategy reads
+    (:attr:`~cpgjax.algorithms.registry.Strategy.switches`) at the paper's default.
+
+    Members of one essence compute the same numbers for the same seeds, so a group trains
+    each essence once (PI^BB under the authors' selection rule and under the paper's is one
+    training); the trainer builds every member from its essence.
+    """
+    reads = set(EVALUATION_SWITCHES) | set(registry.get(config.strategy).switches)
+    base = Protocol()
+    unread = {
+        f.name: getattr(base, f.name)
+        for f in dataclasses.fields(Protocol)
+        if f.name not in reads and getattr(config.protocol, f.name) != getattr(base, f.name)
+    }
+    if not unread and config.experiment == "":
+        return config
+    return dataclasses.replace(
+        config, experiment="", protocol=dataclasses.replace(config.protocol, **unread)
+    )
+
+
+def distinct(configs) -> tuple[TrainConfig, ...]:
+    """The essences of ``configs`` (:func:`essence`), each once, in order of first use."""
+    return tuple(dict.fromkeys(essence(c) for c in configs))
+
+
 def build_algorithm(config: TrainConfig) -> Algorithm:
-    """The configured strategy (:mod:`cpgjax.algorithms.registry`); the trainer evaluates."""
+    """The configured strategy (:mod:`cpgjax.algorithms.registry`), built from the
+    configuration's essence (:func:`essence`); the trainer evaluates."""
+    config = essence(config)
     ec = config.eval_config
     own_sets = config.protocol.cpg_assignment == "individual" and len(ec.cpg_sets) > 1
     p = config.protocol
@@ -123,7 +154,25 @@ def check_group(configs, same_generations: bool = True) -> tuple[TrainConfig, ..
     return configs
 
 
-def _group_functions(configs: tuple[TrainConfig, ...]):
+def check_same(configs, same) -> tuple[int, ...]:
+    """``same`` (each member's index of the member whose state it shares, itself where
+    none) checked against ``configs``: an earlier member that shares none and has the same
+    essence (:func:`essence`); None: each member its own."""
+    if same is None:
+        return tuple(range(len(configs)))
+    same = tuple(int(j) for j in same)
+    if len(same) != len(configs):
+        raise ValueError(f"same has {len(same)} entries for {len(configs)} members")
+    for i, j in enumerate(same):
+        if not (0 <= j <= i and same[j] == j and essence(configs[j]) == essence(configs[i])):
+            raise ValueError(
+                f"same[{i}]={j}: allowed: {i}, or an earlier member of the same essence "
+                "that shares no other's state"
+            )
+    return same
+
+
+def _group_functions(configs: tuple[TrainConfig, ...], same: tuple[int, ...]):
     """Unjitted per-seed ``init``, ``chunk`` and ``best`` of a group, and its algorithms.
 
     Each generation every member asks for its candidates, all members' episodes run in
@@ -131,15 +180,23 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
     each member's ``step`` computes alone, with one simulation instead of several.  The
     members with a ``pre_ask`` (the EA re-evaluating its population before selection)
     first have their preliminary evaluations run together in one call of their own.
-    """
-    algs = tuple(build_algorithm(c) for c in configs)
-    ecs = tuple(c.eval_config for c in configs)
 
-    def evaluate_together(members, asks):
-        """Returns of the asks of ``members`` (indices), all in one physics call."""
+    Members of one essence (:func:`essence`) compute the same numbers from the same
+    state: ``init`` starts each essence once; ``chunk`` trains once each member that
+    ``same`` (:func:`check_same`) says shares another's state, and returns it that one's.
+    """
+    unique = distinct(configs)
+    kind = [unique.index(essence(c)) for c in configs]  # each member's essence
+    algs = tuple(build_algorithm(c) for c in unique)
+    ecs = tuple(c.eval_config for c in unique)
+    trained = sorted(set(same))  # the members a chunk trains
+    own = [trained.index(j) for j in same]  # each member's trained one
+
+    def evaluate_together(kinds, asks):
+        """Returns of the asks of members of these essences, all in one physics call."""
         eps = [
-            evaluate.episodes(ecs[i], q.candidates, q.key, q.set_index, q.fresh, q.history)
-            for i, q in zip(members, asks, strict=True)
+            evaluate.episodes(ecs[k], q.candidates, q.key, q.set_index, q.fresh, q.history)
+            for k, q in zip(kinds, asks, strict=True)
         ]
         batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *eps)
         ret = evaluate.simulate(ecs[0], batch).ret
@@ -153,31 +210,38 @@ def _group_functions(configs: tuple[TrainConfig, ...]):
             asks = [algs[i].init_ask(states[i], key) for i in members]
             for i, q, f in zip(members, asks, evaluate_together(members, asks), strict=True):
                 states[i] = algs[i].init_tell(states[i], q, f)
-        return tuple(TrainState(s, raw_key, jnp.int32(0)) for s in states)
+        return tuple(TrainState(states[k], raw_key, jnp.int32(0)) for k in kind)
+
+    kinds = [kind[j] for j in trained]
+    step_algs = [algs[k] for k in kinds]
 
     def step_all(states, _):
         keys = [_generation_key(s) for s in states]
         alg_states = [s.alg for s in states]
-        pre = [i for i, a in enumerate(algs) if a.pre_ask is not None]
+        pre = [i for i, a in enumerate(step_algs) if a.pre_ask is not None]
         if pre:  # the preliminary evaluations, one physics call, before anyone asks
-            asks = [algs[i].pre_ask(alg_states[i], keys[i]) for i in pre]
-            for i, q, f in zip(pre, asks, evaluate_together(pre, asks), strict=True):
-                alg_states[i] = algs[i].pre_tell(alg_states[i], q, f)
-        asks = [a.ask(s, k) for a, s, k in zip(algs, alg_states, keys, strict=True)]
-        rets = evaluate_together(range(len(algs)), asks)
-        out = [a.tell(s, q, f) for a, s, q, f in zip(algs, alg_states, asks, rets, strict=True)]
+            asks = [step_algs[i].pre_ask(alg_states[i], keys[i]) for i in pre]
+            rets = evaluate_together([kinds[i] for i in pre], asks)
+            for i, q, f in zip(pre, asks, rets, strict=True):
+                alg_states[i] = step_algs[i].pre_tell(alg_states[i], q, f)
+        asks = [a.ask(s, k) for a, s, k in zip(step_algs, alg_states, keys, strict=True)]
+        rets = evaluate_together(kinds, asks)
+        out = [
+            a.tell(s, q, f) for a, s, q, f in zip(step_algs, alg_states, asks, rets, strict=True)
+        ]
         new = tuple(
             TrainState(o[0], s.key, s.generation + 1) for o, s in zip(out, states, strict=True)
         )
         return new, tuple(o[1] for o in out)
 
     def chunk_one(states, n: int):
-        return jax.lax.scan(step_all, states, None, length=n)
+        mine, metrics = jax.lax.scan(step_all, tuple(states[j] for j in trained), None, length=n)
+        return tuple(mine[k] for k in own), tuple(metrics[k] for k in own)
 
     def best_one(states):
-        return tuple(a.best(s.alg) for a, s in zip(algs, states, strict=True))
+        return tuple(algs[k].best(s.alg) for k, s in zip(kind, states, strict=True))
 
-    return algs, init_one, chunk_one, best_one
+    return tuple(algs[k] for k in kind), init_one, chunk_one, best_one
 
 
 def _jitted(init_one, chunk_one, best_one, generations: int | None):
@@ -226,31 +290,34 @@ def forget() -> None:
     _built.clear()
 
 
-def make_group(configs) -> Group:
+def make_group(configs, same=None) -> Group:
     """Build the jitted, seed-vmapped trainer of several configurations trained together.
 
     The members must share episode length, backend and body; their seeds are the same.
     On an accelerator this turns the members' sequential physics into one wider batch (the
     whole paper grid runs as one program); results equal separate runs.  ``train`` needs
     members of one length (``run_chunk`` does not: :mod:`cpgjax.runner` trains members of
-    different lengths together while they overlap).
+    different lengths together while they overlap).  ``same`` (:func:`check_same`): the
+    members whose states the caller knows to be equal to an earlier member's (the same
+    essence, seeds and generation, e.g. started together), each trained once a chunk.
     """
     configs = check_group(configs, same_generations=False)
+    same = check_same(configs, same)
 
     def build() -> Group:
-        algs, init_one, chunk_one, best_one = _group_functions(configs)
+        algs, init_one, chunk_one, best_one = _group_functions(configs, same)
         lengths = {c.generations for c in configs}
         gens = lengths.pop() if len(lengths) == 1 else None
         return Group(configs, algs, *_jitted(init_one, chunk_one, best_one, gens))
 
-    return _once(("group", configs), build)
+    return _once(("group", configs, same), build)
 
 
 def make_train(config: TrainConfig) -> Trainer:
     """Build the jitted, seed-vmapped trainer for ``config`` (a group of one)."""
 
     def build() -> Trainer:
-        (alg,), init_one, chunk_one, best_one = _group_functions((config,))
+        (alg,), init_one, chunk_one, best_one = _group_functions((config,), (0,))
 
         def chunk_single(state, n: int):
             states, metrics = chunk_one((state,), n)

@@ -4,6 +4,10 @@ import os
 os.environ.setdefault("CPGJAX_THREADS", "2")
 # Offscreen rendering without a display (Mesa's EGL on a CPU machine).
 os.environ.setdefault("MUJOCO_GL", "egl")
+# The console's remembered compile times (cpgjax.progress) go to a cache of the suite's own.
+os.environ["XDG_CACHE_HOME"] = os.path.join(
+    os.environ.get("TMPDIR", "/tmp"), f"cpgjax-test-cache-{os.getuid()}"
+)
 
 
 import numpy as np  # noqa: E402

@@ -1,8 +1,10 @@
 """Progress callbacks: metrics.csv at every checkpoint, TensorBoard scalars, the console bar."""
 
+import json
 import struct
 
 import numpy as np
+import pytest
 
 from cpgjax import experiments, outputs, progress, runner
 from cpgjax.config import Execution
@@ -75,3 +77,38 @@ def test_the_bar_says_it_compiles_before_the_first_chunk(capsys):
     from cpgjax import trainer
 
     assert worlds == 2 * sum(trainer.build_algorithm(m).evaluations_per_step for m in members)
+
+
+def test_the_bar_estimates_the_compile_from_the_last_one_and_the_time_left(
+    capsys, tmp_path, monkeypatch
+):
+    """The first program on a host says only that it compiles; its time to the first chunk
+    is remembered per distinct member, and the next program's bar gives it as an estimate.
+    The time left is the generations left at the bar's rate plus the final evaluation's env
+    steps at the training's env steps a second."""
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
+    members = tuple(experiments.config("nominal", s, steps=10) for s in ("ea", "pibb"))
+    empty = np.zeros((2, 2, 0))
+    start = runner.Event("start", 0, 6, members, [0, 1], empty, empty, np.zeros(0))
+    chunk = runner.Event("chunk", 2, 6, members, [0, 1], np.ones((2, 2, 1)), np.ones((2, 2, 1)),
+                         np.zeros(2), rate=1000.0)  # fmt: skip
+    end = runner.Event("end", 6, 6, members, [0, 1], empty, empty, np.zeros(0))
+    first = progress.console()
+    first(start)
+    assert progress.compile_estimate(start) is None
+    first(chunk)
+    first(end)
+    err = capsys.readouterr().err
+    assert "compiling the program for" in err and ", about" not in err
+    assert "left with the final evaluation" in err
+    per = json.loads((tmp_path / "cpgjax" / progress.COMPILES_FILE).read_text())
+    per = per[f"{members[0].backend} {members[0].body}"]
+    assert per > 0 and progress.compile_estimate(start) == pytest.approx(2 * per)
+    again = progress.console()
+    again(start)
+    again(end)
+    assert f"worlds, about {2 * per:.0f} s (the first chunk" in capsys.readouterr().err
+    # 2 members x 2 seeds x 3 CPG sets x 5 episodes x 2 noise levels x 10 steps = 1,200
+    left = progress.seconds_left(chunk, {"rate": 0.5, "n": 2, "elapsed": 4.0}, 5)
+    assert left == pytest.approx(4 / 0.5 + 1200 / 1000)
+    assert progress.seconds_left(chunk, {"rate": None, "n": 0, "elapsed": 0.0}, 5) is None

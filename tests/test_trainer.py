@@ -1,9 +1,11 @@
+import dataclasses
+
 import jax
 import numpy as np
 import pytest
 
-from cpgjax import checkpoints, experiments, runner, trainer, versions
-from cpgjax.algorithms import ea, pibb
+from cpgjax import checkpoints, config, experiments, runner, trainer, versions
+from cpgjax.algorithms import ea, pibb, registry
 from cpgjax.config import Execution
 
 STEPS = 40
@@ -161,6 +163,66 @@ def test_group_equals_each_member_alone():
         np.testing.assert_array_equal(m.mean, m1.mean)
         np.testing.assert_array_equal(b, tr.best(s1))
     assert len({float(m.best[0, -1]) for m in metrics}) == 4  # the members really differ
+
+
+def _pibb_under_authors_selection(paper):
+    authors = config.PROTOCOLS["authors-code"]
+    return dataclasses.replace(
+        paper, experiment="other", protocol=dataclasses.replace(paper.protocol, **{
+            k: getattr(authors, k) for k in registry.get("ea").switches})
+    )  # fmt: skip
+
+
+def test_members_of_one_essence_train_once_in_a_group(monkeypatch):
+    # PI^BB reads none of the EA's own switches: under the authors' selection and CPG
+    # assignment it is the paper's PI^BB; a group told that their states are equal
+    # simulates it once, and both members get exactly the numbers of PI^BB alone
+    paper = cfg("pibb", "nominal_fixed", gens=4)
+    other = _pibb_under_authors_selection(paper)
+    assert other != paper and trainer.essence(other) == trainer.essence(paper)
+    ea_paper = cfg("ea", "nominal_fixed", gens=4)
+    ea_other = dataclasses.replace(ea_paper, protocol=other.protocol)
+    assert trainer.distinct([paper, ea_paper, other, ea_other]) == tuple(
+        trainer.essence(c) for c in (paper, ea_paper, ea_other)
+    )
+    with pytest.raises(ValueError, match=r"same\[1\]=0"):
+        trainer.make_group([paper, ea_paper], same=(0, 0))  # not one essence
+    calls = []
+    simulate = trainer.evaluate.simulate
+
+    def counted(c, ep):
+        calls.append(ep.actions.shape[0])
+        return simulate(c, ep)
+
+    monkeypatch.setattr(trainer.evaluate, "simulate", counted)
+    state, metrics = trainer.make_group([paper, other], same=(0, 0)).train([3, 4])
+    width = trainer.build_algorithm(paper).evaluations_per_step
+    assert calls == [width]  # traced once: one member's episodes per generation
+    monkeypatch.undo()
+    s1, m1 = trainer.make_train(paper).train([3, 4])
+    for m in metrics:
+        np.testing.assert_array_equal(m.best, m1.best)
+        np.testing.assert_array_equal(m.mean, m1.mean)
+
+
+def test_the_runner_shares_equal_states_only(tmp_path):
+    # three parts of one essence: one resumed at generation 2, two new; the new ones train
+    # once (their states are equal), the resumed one apart, and each ends with the numbers
+    # of the member trained alone
+    paper = cfg("pibb", "nominal_fixed", gens=4)
+    other = _pibb_under_authors_selection(paper)
+    with pytest.raises(runner.Interrupted):
+        runner.run(paper, [3, 4], tmp_path / "a", stop_after=2)
+    parts = [runner.Part(tmp_path / d, (c,)) for d, c in (("a", paper), ("b", other), ("c", paper))]
+    starts = []
+    out = runner.run_parts(parts, [3, 4], resume=True,
+                           progress_fn=lambda e: starts.append(e) if e.kind == "start" else None)  # fmt: skip
+    alone = runner.run(paper, [3, 4], tmp_path / "alone")
+    for (r,) in out:
+        np.testing.assert_array_equal(r.best, alone.best)
+        np.testing.assert_array_equal(r.best_params, alone.best_params)
+    width = trainer.build_algorithm(paper).evaluations_per_step
+    assert starts[0].worlds == 2 * width * 2  # the resumed part and the two new ones once
 
 
 def test_group_evaluates_every_members_first_population_in_one_call(monkeypatch):

@@ -46,6 +46,11 @@ class Strategy:
     learns_centres: bool = False  # learns the RBF centres where the experiment lets it
     init_evaluations: Callable[[Any, Any], int] = lambda settings, protocol: 0
     requires: str | None = None  # a module it needs, from an extra
+    switches: tuple[str, ...] = ()
+    """The protocol switches (:class:`cpgjax.config.Protocol`) its algorithm reads, besides
+    the evaluation's (:data:`cpgjax.config.EVALUATION_SWITCHES`), which every strategy
+    trains on; it is built with every other switch at its default, so members that differ
+    only in switches it does not read train once (:func:`cpgjax.trainer.essence`)."""
 
     def available(self) -> bool:
         """Whether its optional requirement imports."""
@@ -109,7 +114,10 @@ def unregister(name: str) -> None:
     STRATEGIES.pop(name, None)
 
 
-register(Strategy("ea", "Evolutionary (Algorithm 1)", ea.EAConfig, _ea, True, _ea_init_evaluations))
+register(
+    Strategy("ea", "Evolutionary (Algorithm 1)", ea.EAConfig, _ea, True, _ea_init_evaluations,
+             switches=("cpg_assignment", "selection", "selection_values", "mutation_draw"))
+)  # fmt: skip
 register(Strategy("pibb", "RL-PI$^{BB}$", pibb.PIBBConfig, _pibb))
 for _name, _label, _settings in (
     ("open_es", "OpenAI-ES (evosax)", evosax_es.OpenESConfig),
