@@ -114,7 +114,9 @@ engine and body (a user cache: ``$XDG_CACHE_HOME/cpgjax``, else ``~/.cache/cpgja
 
 
 def _compiles_path() -> Path:
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cpgjax" / COMPILES_FILE
+    return (
+        Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache") / "cpgjax" / COMPILES_FILE
+    )
 
 
 def _compile_key(e) -> str:

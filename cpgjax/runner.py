@@ -250,8 +250,11 @@ class _Program:
             same.append(i)
             for k in range(i):
                 u, q = owner[k]
-                if same[k] == k and essences[k] == essences[i] and u.done == t.done and (
-                    _equal_states(u.state, q, t.state, j)
+                if (
+                    same[k] == k
+                    and essences[k] == essences[i]
+                    and u.done == t.done
+                    and (_equal_states(u.state, q, t.state, j))
                 ):
                     same[i] = k
                     break
@@ -349,8 +352,9 @@ class _Program:
                  for x in self.tracks]
             )  # fmt: skip
             active = tuple(i for x in self.unfinished for i in _indices(x))
+            width = self.width(active) * len(self.seeds)
             event = Event(kind, done, self.total, self.members, self.seeds, last, last,
-                          np.zeros(1), rate, worlds=self.width(active) * len(self.seeds))  # fmt: skip
+                          np.zeros(1), rate, worlds=width)  # fmt: skip
         else:
             steps = np.stack([self.env_steps(t, j) for j in range(len(t.part.members))])
             event = Event(kind, t.done, t.part.generations, t.part.members, self.seeds, t.best,

@@ -320,8 +320,9 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
             echo(f"  finished: {p.folder}")
 
         fns = [
-            progress.console(f"{body}: {len(group)} runs", enabled=not quiet,
-                             eval_episodes=ex.eval_episodes),
+            progress.console(
+                f"{body}: {len(group)} runs", enabled=not quiet, eval_episodes=ex.eval_episodes
+            ),
             progress.metrics_csv([folders.experiment_folders(p.config, p.folder) for p in group]),
         ]
         try:

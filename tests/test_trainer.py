@@ -215,14 +215,14 @@ def test_the_runner_shares_equal_states_only(tmp_path):
         runner.run(paper, [3, 4], tmp_path / "a", stop_after=2)
     parts = [runner.Part(tmp_path / d, (c,)) for d, c in (("a", paper), ("b", other), ("c", paper))]
     starts = []
-    out = runner.run_parts(parts, [3, 4], resume=True,
-                           progress_fn=lambda e: starts.append(e) if e.kind == "start" else None)  # fmt: skip
+    out = runner.run_parts(parts, [3, 4], resume=True, progress_fn=starts.append)
     alone = runner.run(paper, [3, 4], tmp_path / "alone")
     for (r,) in out:
         np.testing.assert_array_equal(r.best, alone.best)
         np.testing.assert_array_equal(r.best_params, alone.best_params)
     width = trainer.build_algorithm(paper).evaluations_per_step
-    assert starts[0].worlds == 2 * width * 2  # the resumed part and the two new ones once
+    start = next(e for e in starts if e.kind == "start")
+    assert start.worlds == 2 * width * 2  # the resumed part and the two new ones once
 
 
 def test_group_evaluates_every_members_first_population_in_one_call(monkeypatch):
