@@ -55,6 +55,7 @@ class Planned:
     done: int = 0
     study: str = ""
     same_as: Path | None = None  # the folder that trains this same run (share_identical)
+    shared: tuple[int, ...] = ()  # members another new run trains with it (share_members)
 
     @property
     def to_train(self) -> bool:
@@ -69,7 +70,8 @@ class Planned:
         """Episodes per generation, all seeds and strategies: the width of its physics calls."""
         from cpgjax import trainer
 
-        per = sum(trainer.build_algorithm(m).evaluations_per_step for m in self.config.members)
+        per = sum(trainer.build_algorithm(m).evaluations_per_step
+                  for i, m in enumerate(self.config.members) if i not in self.shared)  # fmt: skip
         return per * self.config.seeds
 
     def job(self, engines: tuple[str, ...]):
@@ -87,7 +89,9 @@ class Planned:
         from cpgjax import runner, trainer
 
         total = 0
-        for m in self.config.members:
+        for i, m in enumerate(self.config.members):
+            if i in self.shared:
+                continue
             alg = trainer.build_algorithm(m)
             steps = runner.env_steps(m, alg, m.generations)
             left = steps[-1] - (steps[self.done - 1] if self.done else 0)
@@ -200,6 +204,30 @@ def share_identical(planned: list[Planned]) -> list[Planned]:
         for p in group:
             if p is not keep and p.status != "finished":
                 p.same_as, p.status = keep.folder, f"same as {keep.folder}"
+    return planned
+
+
+def share_members(planned: list[Planned]) -> list[Planned]:
+    """A member of a new run that an earlier new run of the same program (body, episode
+    length, engine, seeds) also has, as the same essence (:func:`cpgjax.trainer.essence`:
+    PI^BB under the authors' code with one of the EA's own switches reverted), is trained
+    once by the runner (:meth:`cpgjax.runner._Program.sharing`): the plan counts it once
+    (``shared``)."""
+    from cpgjax import trainer
+
+    seen: set = set()
+    for p in planned:
+        if not p.to_train or p.done:
+            continue
+        m0 = p.config.members[0]
+        program = (m0.body, m0.steps, m0.backend, tuple(p.config.seed_list))
+        shared = []
+        for i, m in enumerate(p.config.members):
+            key = (program, trainer.essence(m))
+            if key in seen:
+                shared.append(i)
+            seen.add(key)
+        p.shared = tuple(shared)
     return planned
 
 
@@ -541,7 +569,7 @@ def _main(args: argparse.Namespace) -> int:
                 generations=args.generations, steps=args.steps, only=only, body=args.body,
                 auto=auto, engine=engine, execution=execution,
             )  # fmt: skip
-        return share_identical(planned)
+        return share_members(share_identical(planned))
 
     if gpu:
         cpu_plan = plan_all("mujoco", "--engines: the host's cores", False)

@@ -176,3 +176,24 @@ def test_split_list_pins_started_runs_and_probes_the_c_engine(tmp_path, capsys):
     assert "probed here" in out and "fit to one H200" in out
     assert study.main(["bodies", "--engines", "warp", "--list", "--out", str(tmp_path)]) == 2
     assert "allowed: one GPU engine and the C engine" in capsys.readouterr().err
+
+
+def test_a_member_another_new_run_trains_is_counted_once(tmp_path):
+    # PI^BB reads none of the EA's own switches: in the noise study it is the authors'
+    # code's PI^BB in every run that reverts one of them, trained once in their program
+    planned = study.share_members(
+        study.plan(experiments.study("noise"), tmp_path, "mujoco", "test", seeds=1,
+                   generations=2, steps=5)
+    )  # fmt: skip
+    by = {p.run.name: p for p in planned}
+    assert by["authors_code"].shared == () and by["authors_but_noise"].shared == ()
+    for name in ("authors_but_selection", "authors_but_selection_values",
+                 "authors_but_mutation_draw", "authors_but_cpg_assignment"):  # fmt: skip
+        assert by[name].shared == (1,), name  # (ea, pibb): its PI^BB is the authors' code's
+    assert by["authors_pibb_30_seeds"].shared == (0,)  # one seed here: the same seeds
+    p = by["authors_but_selection"]
+    ea = p.config.members[0]
+    from cpgjax import trainer
+
+    alone = runner.env_steps(ea, trainer.build_algorithm(ea), 2)[-1]
+    assert p.env_steps == alone and p.worlds == trainer.build_algorithm(ea).evaluations_per_step
