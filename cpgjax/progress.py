@@ -46,8 +46,8 @@ def console(label: str | None = None, enabled: bool = True, eval_episodes: int =
 
     def call(e) -> None:
         if e.kind == "start":
-            name = label or ", ".join(m.label for m in e.members)
-            name = name if len(e.members) <= 2 else f"{len(e.members)} runs"
+            name = label or (", ".join(m.label for m in e.members) if len(e.members) <= 2
+                             else f"{len(e.members)} members")  # fmt: skip
             bar.append(
                 tqdm(total=e.total, initial=e.done, desc=name, unit="gen", disable=not enabled,
                      dynamic_ncols=True, leave=True)
@@ -59,7 +59,8 @@ def console(label: str | None = None, enabled: bool = True, eval_episodes: int =
                 bar[0].set_postfix_str(f"compiling the program for {worlds(e):,} worlds{about} "
                                        "(the first chunk waits for it)")  # fmt: skip
         elif e.kind == "chunk" and bar:
-            if "at" in started:  # the first chunk: compile, initialisation and the chunk
+            first = "at" in started  # its rate includes the compile: no time left from it
+            if first:  # the first chunk: compile, initialisation and the chunk
                 remember_compile(e, time.perf_counter() - started.pop("at"))
             bar[0].update(e.done - bar[0].n)
             last = e.best[:, :, -1]
@@ -68,7 +69,7 @@ def console(label: str | None = None, enabled: bool = True, eval_episodes: int =
                 for i, m in enumerate(e.members)
                 if np.isfinite(last[i]).any()
             )
-            left = seconds_left(e, bar[0].format_dict, eval_episodes)
+            left = None if first else seconds_left(e, bar[0].format_dict, eval_episodes)
             left = f" | {_duration(left)} left with the final evaluation" if left else ""
             bar[0].set_postfix_str(text[:60] + f" | {e.rate:,.0f} steps/s" + left)
         elif e.kind == "end" and bar:

@@ -1,5 +1,6 @@
 """Progress callbacks: metrics.csv at every checkpoint, TensorBoard scalars, the console bar."""
 
+import dataclasses
 import json
 import struct
 
@@ -95,11 +96,13 @@ def test_the_bar_estimates_the_compile_from_the_last_one_and_the_time_left(
     end = runner.Event("end", 6, 6, members, [0, 1], empty, empty, np.zeros(0))
     first = progress.console()
     first(start)
+    assert ", about" not in capsys.readouterr().err  # nothing compiled here yet
     assert progress.compile_estimate(start) is None
     first(chunk)
+    assert "left with the final evaluation" not in capsys.readouterr().err  # compile's rate
+    first(dataclasses.replace(chunk, done=4))
     first(end)
     err = capsys.readouterr().err
-    assert "compiling the program for" in err and ", about" not in err
     assert "left with the final evaluation" in err
     per = json.loads((tmp_path / "cpgjax" / progress.COMPILES_FILE).read_text())
     per = per[f"{members[0].backend} {members[0].body}"]
