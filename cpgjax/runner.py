@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -167,7 +168,7 @@ def run_parts(
     :class:`RunResult` per part.
     """
     program = _Program(parts, [int(s) for s in seeds], execution, progress_fn, on_finished)
-    program.start(resume, on_ready)
+    program.start(resume, on_ready, stop_after)
     with interrupts.handled():
         while program.unfinished:
             n = program.chunk(stop_after)
@@ -195,6 +196,7 @@ class _Program:
     def __init__(self, parts, seeds, execution, progress_fn, on_finished):
         self.seeds, self.execution = seeds, execution
         self.ahead = None  # the thread compiling the final evaluation (evaluate.compile_assess)
+        self.first_chunk = None  # the thread compiling the first chunk beside the init's
         self.progress_fn, self.on_finished = progress_fn, on_finished
         self.members = tuple(m for p in parts for m in p.members)
         trainer_lib.check_group(self.members, same_generations=False)
@@ -264,7 +266,7 @@ class _Program:
     def unfinished(self) -> list[_Track]:
         return [t for t in self.tracks if t.unfinished]
 
-    def start(self, resume: bool, on_ready) -> None:
+    def start(self, resume: bool, on_ready, stop_after: int | None = None) -> None:
         """Resume every part that can be, then start the others together (one physics call
         for all their first populations)."""
         s = len(self.seeds)
@@ -289,7 +291,10 @@ class _Program:
         self.report("start")  # before the first compile: the bar says it compiles
         fresh = [t for t in self.tracks if t.state is None]
         if fresh:
-            states = self.group(tuple(i for t in fresh for i in _indices(t))).init(self.local)
+            starting = self.group(tuple(i for t in fresh for i in _indices(t)))
+            if jax.process_count() == 1 and len(self.devices) == 1:
+                self.first_chunk = self.compile_first_chunk(starting, stop_after)
+            states = starting.init(self.local)
             k = 0
             for t in fresh:
                 t.state, k = states[k : k + len(t.part.members)], k + len(t.part.members)
@@ -301,12 +306,44 @@ class _Program:
             if not t.unfinished:
                 self.finish(t)
 
-    def chunk(self, stop_after: int | None) -> int:
-        """Advance every unfinished part by one chunk, in one compiled call; its length."""
-        active = self.unfinished
+    def length(self, active: list[_Track], stop_after: int | None) -> int:
+        """Generations of the next chunk of the parts ``active``."""
         n = min([self.execution.chunk] + [t.part.generations - t.done for t in active])
         if stop_after is not None:
             n = min(n, max(stop_after - min(t.done for t in active), 1))
+        return n
+
+    def compile_first_chunk(self, starting: trainer_lib.Group, stop_after) -> threading.Thread:
+        """Compile the first chunk's program in a thread while the initial populations'
+        program compiles and runs (a second core): the states it takes are known in shape
+        before they exist.  :meth:`chunk` waits for it (a failure is left to the call)."""
+        active = self.unfinished
+        fresh = iter(jax.eval_shape(starting.init_keys, trainer_lib.seed_keys(self.local)))
+        shapes = []
+        for t in active:
+            for j in range(len(t.part.members)):
+                shapes.append(next(fresh) if t.state is None else jax.tree_util.tree_map(
+                    lambda x: jax.ShapeDtypeStruct(x.shape, x.dtype), t.state[j]))  # fmt: skip
+        program = self.group(tuple(i for t in active for i in _indices(t)))
+        n = self.length(active, stop_after)
+
+        def work():
+            try:
+                program.run_chunk.lower(tuple(shapes), n).compile()
+            except Exception as e:  # noqa: BLE001 - the first chunk raises it where it matters
+                log.debug("first chunk not compiled ahead: %s", e)
+
+        thread = threading.Thread(target=work, name="cpgjax-compile-chunk", daemon=True)
+        thread.start()
+        return thread
+
+    def chunk(self, stop_after: int | None) -> int:
+        """Advance every unfinished part by one chunk, in one compiled call; its length."""
+        if self.first_chunk is not None:  # compiled beside the init: not compiled twice
+            self.first_chunk.join()
+            self.first_chunk = None
+        active = self.unfinished
+        n = self.length(active, stop_after)
         idx = tuple(i for t in active for i in _indices(t))
         t_start = time.perf_counter()
         new, ms = self.group(idx).run_chunk(tuple(st for t in active for st in t.state), n)
@@ -386,6 +423,8 @@ class _Program:
         ]  # fmt: skip
         self.results[t.index] = out
         self.report("finished", t)
+        if self.ahead is not None and self.on_finished is not None:
+            self.ahead.join()  # the final evaluation's programs, compiled once
         if self.on_finished is not None and distributed.is_main():
             self.on_finished(t.index, out)
 
