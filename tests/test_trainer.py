@@ -1,4 +1,5 @@
 import dataclasses
+import logging
 
 import jax
 import numpy as np
@@ -286,3 +287,18 @@ def test_assess_compiles_once_for_every_noise_level_and_equals_a_direct_rollout(
     for i, name in enumerate(cpg.SET_NAMES):
         row = next(r for r in rows if r["cpg_set"] == name and r["noise_sigma"] == 0.05)
         assert row["mean_return"] == float(jnp.nanmean(ret[:, i]))
+
+
+def test_the_first_chunk_compiles_once_beside_the_init(tmp_path, caplog):
+    # the runner compiles the first chunk's program in a thread while the initial
+    # populations' program compiles; the first chunk waits for it instead of compiling again
+    trainer.forget()
+    jax.config.update("jax_log_compiles", True)
+    try:
+        with caplog.at_level(logging.WARNING):
+            runner.run(cfg("pibb", "nominal_fixed", gens=2), [0], tmp_path / "a")
+    finally:
+        jax.config.update("jax_log_compiles", False)
+    done = [r.getMessage() for r in caplog.records if "Finished XLA compilation" in r.getMessage()]
+    assert len([m for m in done if "jit(chunk_one)" in m]) == 1
+    assert len([m for m in done if "jit(init_one)" in m]) == 1
