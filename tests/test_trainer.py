@@ -302,3 +302,13 @@ def test_the_first_chunk_compiles_once_beside_the_init(tmp_path, caplog):
     done = [r.getMessage() for r in caplog.records if "Finished XLA compilation" in r.getMessage()]
     assert len([m for m in done if "jit(chunk_one)" in m]) == 1
     assert len([m for m in done if "jit(init_one)" in m]) == 1
+
+
+def test_every_protocol_switch_is_read_by_the_evaluation_or_named_by_a_strategy():
+    # a strategy is built from its essence: a new switch must say who reads it, or every
+    # strategy that does not name it would train with it at its default
+    named = set(config.EVALUATION_SWITCHES).union(
+        *(s.switches for s in registry.STRATEGIES.values())
+    )
+    assert {f.name for f in dataclasses.fields(config.Protocol)} == named
+    assert set(registry.get("ea").switches).isdisjoint(config.EVALUATION_SWITCHES)
