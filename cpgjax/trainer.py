@@ -185,8 +185,9 @@ def _group_functions(configs: tuple[TrainConfig, ...], same: tuple[int, ...]):
     state: ``init`` starts each essence once; ``chunk`` trains once each member that
     ``same`` (:func:`check_same`) says shares another's state, and returns it that one's.
     """
-    unique = distinct(configs)
-    kind = [unique.index(essence(c)) for c in configs]  # each member's essence
+    essences = [essence(c) for c in configs]
+    unique = tuple(dict.fromkeys(essences))
+    kind = [unique.index(e) for e in essences]  # each member's essence
     algs = tuple(build_algorithm(c) for c in unique)
     ecs = tuple(c.eval_config for c in unique)
     trained = sorted(set(same))  # the members a chunk trains
