@@ -245,8 +245,9 @@ def _group_functions(configs: tuple[TrainConfig, ...], same: tuple[int, ...]):
     return tuple(algs[k] for k in kind), init_one, chunk_one, best_one
 
 
-def _jitted(init_one, chunk_one, best_one, generations: int | None):
-    """Seed-vmapped, jitted ``init``, ``run_chunk``, ``train``, ``best`` of per-seed functions."""
+def _jitted(init_one, chunk_one, best_one):
+    """Seed-vmapped, jitted ``init_keys``, ``init``, ``run_chunk``, ``best`` of per-seed
+    functions."""
 
     init_keys = jax.jit(jax.vmap(init_one))
 
@@ -254,13 +255,18 @@ def _jitted(init_one, chunk_one, best_one, generations: int | None):
         return init_keys(seed_keys(seeds))
 
     run_chunk = jax.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
+    return init_keys, init, run_chunk, jax.jit(jax.vmap(best_one))
+
+
+def _whole_run(init, run_chunk, generations: int | None):
+    """``train(seeds)``: every generation of members of one length in one call."""
 
     def train(seeds):
         if generations is None:
             raise ValueError("train() needs members of one length; the runner trains others")
         return run_chunk(init(seeds), generations)
 
-    return init_keys, init, run_chunk, train, jax.jit(jax.vmap(best_one))
+    return train
 
 
 BUILT_KEPT = 8
@@ -269,26 +275,36 @@ configurations in one process (a notebook, a test suite, a study after a run) re
 jitted functions, so XLA does not compile them again."""
 
 _built: dict = {}
+_programs: dict = {}
+"""The jitted programs, keyed by the members' :func:`program_key` (BUILT_KEPT kept):
+a trainer of other lengths or labels reuses the programs of one already built."""
 
 
-def _once(key, build):
+def _once(key, build, kept: dict = _built):
     """``build()``, or what it returned before for ``key`` (the newest BUILT_KEPT kept)."""
     try:
         hash(key)
     except TypeError:  # a configuration holding something unhashable: built every time
         return build()
-    if key in _built:
-        _built[key] = _built.pop(key)  # the newest again
-        return _built[key]
-    made = _built[key] = build()
-    while len(_built) > BUILT_KEPT:
-        _built.pop(next(iter(_built)))
+    if key in kept:
+        kept[key] = kept.pop(key)  # the newest again
+        return kept[key]
+    made = kept[key] = build()
+    while len(kept) > BUILT_KEPT:
+        kept.pop(next(iter(kept)))
     return made
 
 
 def forget() -> None:
     """Drop the programs kept built: the next build of any configuration compiles anew."""
     _built.clear()
+    _programs.clear()
+
+
+def program_key(config: TrainConfig) -> TrainConfig:
+    """What a member's compiled programs depend on: its :func:`essence` at any length (no
+    algorithm reads the number of generations; only ``train`` does, outside the programs)."""
+    return dataclasses.replace(essence(config), generations=1)
 
 
 def make_group(configs, same=None) -> Group:
@@ -305,11 +321,17 @@ def make_group(configs, same=None) -> Group:
     configs = check_group(configs, same_generations=False)
     same = check_same(configs, same)
 
-    def build() -> Group:
+    def programs():
         algs, init_one, chunk_one, best_one = _group_functions(configs, same)
+        return algs, *_jitted(init_one, chunk_one, best_one)
+
+    def build() -> Group:
+        key = ("group", tuple(program_key(c) for c in configs), same)
+        algs, init_keys, init, run_chunk, best = _once(key, programs, _programs)
         lengths = {c.generations for c in configs}
         gens = lengths.pop() if len(lengths) == 1 else None
-        return Group(configs, algs, *_jitted(init_one, chunk_one, best_one, gens))
+        return Group(configs, algs, init_keys, init, run_chunk,
+                     _whole_run(init, run_chunk, gens), best)  # fmt: skip
 
     return _once(("group", configs, same), build)
 
@@ -317,17 +339,21 @@ def make_group(configs, same=None) -> Group:
 def make_train(config: TrainConfig) -> Trainer:
     """Build the jitted, seed-vmapped trainer for ``config`` (a group of one)."""
 
-    def build() -> Trainer:
+    def programs():
         (alg,), init_one, chunk_one, best_one = _group_functions((config,), (0,))
 
         def chunk_single(state, n: int):
             states, metrics = chunk_one((state,), n)
             return states[0], metrics[0]
 
-        fns = _jitted(
-            lambda k: init_one(k)[0], chunk_single, lambda s: best_one((s,))[0], config.generations
+        return alg, *_jitted(lambda k: init_one(k)[0], chunk_single, lambda s: best_one((s,))[0])
+
+    def build() -> Trainer:
+        alg, init_keys, init, run_chunk, best = _once(
+            ("train", program_key(config)), programs, _programs
         )
-        return Trainer(config, alg, *fns)
+        return Trainer(config, alg, init_keys, init, run_chunk,
+                       _whole_run(init, run_chunk, config.generations), best)  # fmt: skip
 
     return _once(("train", config), build)
 

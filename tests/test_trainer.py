@@ -39,6 +39,18 @@ def test_a_second_build_of_the_same_configurations_is_the_first():
     assert trainer.make_train(cfg("ea")) is trainer.make_train(cfg("ea"))
     others = [trainer.make_train(cfg("ea", gens=g)) for g in range(1, trainer.BUILT_KEPT + 1)]
     assert trainer.make_train(cfg("ea", gens=trainer.BUILT_KEPT)) is others[-1]
+    # other lengths and labels: other trainers, one set of programs (no algorithm reads the
+    # length; train() runs each trainer's own)
+    ea = trainer.make_train(cfg("ea"))
+    assert all(t.run_chunk is ea.run_chunk and t.init is ea.init for t in others)
+    assert {t.config.generations for t in others} == set(range(1, trainer.BUILT_KEPT + 1))
+    relabelled = dataclasses.replace(cfg("ea"), experiment="another label")
+    assert trainer.make_train(relabelled).run_chunk is ea.run_chunk
+    assert trainer.make_train(cfg("ea", steps=STEPS + 1)).run_chunk is not ea.run_chunk
+    short = trainer.make_group([cfg("ea", gens=2), cfg("pibb", gens=3)])
+    assert short.run_chunk is trainer.make_group([cfg("ea"), cfg("pibb")]).run_chunk
+    with pytest.raises(ValueError, match="train\\(\\) needs members of one length"):
+        short.train([0])
     assert trainer.make_group([cfg("ea"), cfg("pibb")]) is not a  # the oldest went first
     trainer.forget()
     assert trainer.make_train(cfg("ea", gens=1)) is not others[0]
