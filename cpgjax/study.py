@@ -56,6 +56,7 @@ class Planned:
     study: str = ""
     same_as: Path | None = None  # the folder that trains this same run (share_identical)
     shared: tuple[int, ...] = ()  # members another new run trains with it (share_members)
+    shared_with: tuple[str, ...] = ()  # that run of each shared member (its name)
 
     @property
     def to_train(self) -> bool:
@@ -215,19 +216,21 @@ def share_members(planned: list[Planned]) -> list[Planned]:
     (``shared``)."""
     from cpgjax import trainer
 
-    seen: set = set()
+    seen: dict = {}  # (program, essence) -> the run that trains it
     for p in planned:
         if not p.to_train or p.done:
             continue
         m0 = p.config.members[0]
         program = (m0.body, m0.steps, m0.backend, tuple(p.config.seed_list))
-        shared = []
+        shared, by = [], []
         for i, m in enumerate(p.config.members):
             key = (program, trainer.essence(m))
             if key in seen:
                 shared.append(i)
-            seen.add(key)
-        p.shared = tuple(shared)
+                by.append(seen[key])
+            else:
+                seen[key] = f"{p.study}/{p.run.name}"
+        p.shared, p.shared_with = tuple(shared), tuple(by)
     return planned
 
 
@@ -512,6 +515,11 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
         status = p.status if len(p.status) <= 26 else p.status[:23] + "..."
         echo(f"{p.study:11} {p.run.name:28} {engine:7} {status:26} {n:15,} "
              f"{_hours(per_run[p.key]):>10}")  # fmt: skip
+    for p in planned:
+        if p.to_train and p.shared:
+            trained = ", ".join(f"{p.config.members[i].strategy} with {w}"
+                                for i, w in zip(p.shared, p.shared_with, strict=True))  # fmt: skip
+            echo(f"  {p.study}/{p.run.name}: {trained} (the same computation, trained once)")
     for engine, (seconds, source) in per_engine.items():
         n = steps.get(engine, 0)
         echo(f"{'all':11} {'':28} {engine:7} {'':26} {n:15,} {_hours(seconds):>10}")

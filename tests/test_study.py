@@ -6,7 +6,7 @@ import json
 import numpy as np
 import pytest
 
-from cpgjax import experiments, runner, study
+from cpgjax import costs, experiments, runner, study
 from cpgjax.config import Execution, Protocol
 from cpgjax.physics import mujoco_c
 
@@ -191,6 +191,13 @@ def test_a_member_another_new_run_trains_is_counted_once(tmp_path):
                  "authors_but_mutation_draw", "authors_but_cpg_assignment"):  # fmt: skip
         assert by[name].shared == (1,), name  # (ea, pibb): its PI^BB is the authors' code's
     assert by["authors_pibb_30_seeds"].shared == (0,)  # one seed here: the same seeds
+    assert by["authors_but_selection"].shared_with == ("noise/authors_code",)
+    lines = []
+    study.list_runs(planned, {"half_cheetah": costs.Rate(1e5, "given")}, echo=lines.append)
+    assert (
+        "  noise/authors_but_selection: pibb with noise/authors_code (the same computation, "
+        "trained once)" in lines
+    )
     p = by["authors_but_selection"]
     ea = p.config.members[0]
     from cpgjax import trainer
