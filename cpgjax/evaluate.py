@@ -157,19 +157,37 @@ def signals(
     return sig, set_index
 
 
+def _tail(config: EvalConfig, current: jax.Array, history: jax.Array | None) -> jax.Array:
+    """The last ``H`` values of the signals ``current[N, T, 2]`` (most recent last),
+    preceded by the line ``history`` (zeros if None) where the episode is shorter than ``H``."""
+    n, h = current.shape[0], history_length(config)
+    if config.steps >= h:
+        return current[:, config.steps - h :]
+    line = jnp.zeros((n, h, 2), current.dtype) if history is None else history
+    return jnp.concatenate([line, current], axis=1)[:, -h:]
+
+
 def signal_tail(config: EvalConfig, q) -> jax.Array:
     """The carried delay lines ``[N, H, 2]`` after the evaluation an ``Ask`` ``q`` asks for.
 
     The last ``H`` signal values the episode fed the network (most recent last), preceded
-    by the line ``q.history`` (zeros if None) where the episode is shorter than ``H``.
+    by the line ``q.history`` (zeros if None) where the episode is shorter than ``H``;
+    :func:`asked` returns the same lines from the evaluation's own signals.
     """
-    n = q.candidates.shape[0]
-    sig, _ = signals(config, q.key, n, q.set_index, q.fresh, q.history)
-    h = history_length(config)
-    if config.steps >= h:
-        return sig.current[:, config.steps - h :]
-    line = jnp.zeros((n, h, 2), sig.current.dtype) if q.history is None else q.history
-    return jnp.concatenate([line, sig.current], axis=1)[:, -h:]
+    sig, _ = signals(config, q.key, q.candidates.shape[0], q.set_index, q.fresh, q.history)
+    return _tail(config, sig.current, q.history)
+
+
+def _episodes(config, theta, key, set_index, fresh, history, noise_sigma):
+    n = theta.shape[0]
+    _, _, k_reset = jax.random.split(key, 3)
+    sig, set_index = signals(config, key, n, set_index, fresh, history, noise_sigma)
+    params = jax.vmap(lambda t: unravel(config, t))(theta)
+    acts = jax.vmap(lambda p, s: rbfn.actions(p, s, config.network))(params, sig)
+    qpos0, qvel0 = jax.vmap(lambda k: physics.reset_state(k, config.morph))(
+        jax.random.split(k_reset, n)
+    )
+    return Episodes(acts, qpos0, qvel0, set_index), sig
 
 
 def episodes(
@@ -188,15 +206,17 @@ def episodes(
     at the a1 maximum under ``start_phase="fixed"``; ``history[N, H, 2]``: the carried
     delay lines under ``delay_line="carried"`` (None: zeros, all new; see :func:`signals`).
     """
-    n = theta.shape[0]
-    _, _, k_reset = jax.random.split(key, 3)
-    sig, set_index = signals(config, key, n, set_index, fresh, history, noise_sigma)
-    params = jax.vmap(lambda t: unravel(config, t))(theta)
-    acts = jax.vmap(lambda p, s: rbfn.actions(p, s, config.network))(params, sig)
-    qpos0, qvel0 = jax.vmap(lambda k: physics.reset_state(k, config.morph))(
-        jax.random.split(k_reset, n)
-    )
-    return Episodes(acts, qpos0, qvel0, set_index)
+    return _episodes(config, theta, key, set_index, fresh, history, noise_sigma)[0]
+
+
+def asked(config: EvalConfig, q):
+    """The episodes an ``Ask`` ``q`` asks for, and the ask with the delay lines they leave
+    (``q.tails``, under ``delay_line="carried"``: :func:`signal_tail` of the same signals,
+    computed once)."""
+    ep, sig = _episodes(config, q.candidates, q.key, q.set_index, q.fresh, q.history, None)
+    if config.delay_line == "carried":
+        q = q._replace(tails=_tail(config, sig.current, q.history))
+    return ep, q
 
 
 def simulate(config: EvalConfig, ep: Episodes) -> Outcome:

@@ -194,22 +194,23 @@ def _group_functions(configs: tuple[TrainConfig, ...], same: tuple[int, ...]):
     own = [trained.index(j) for j in same]  # each member's trained one
 
     def evaluate_together(kinds, asks):
-        """Returns of the asks of members of these essences, all in one physics call."""
-        eps = [
-            evaluate.episodes(ecs[k], q.candidates, q.key, q.set_index, q.fresh, q.history)
-            for k, q in zip(kinds, asks, strict=True)
-        ]
+        """Returns of the asks of members of these essences, all in one physics call, and
+        the asks told what their evaluation leaves (:func:`evaluate.asked`)."""
+        told = [evaluate.asked(ecs[k], q) for k, q in zip(kinds, asks, strict=True)]
+        eps, asks = [e for e, _ in told], [q for _, q in told]
         batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *eps)
         ret = evaluate.simulate(ecs[0], batch).ret
-        return jnp.split(ret, np.cumsum([q.candidates.shape[0] for q in asks])[:-1])
+        return jnp.split(ret, np.cumsum([q.candidates.shape[0] for q in asks])[:-1]), asks
 
     def init_one(raw_key: jax.Array):
         key = jax.random.fold_in(jax.random.wrap_key_data(raw_key), 0)
         states = [a.init(key) for a in algs]
         members = [i for i, a in enumerate(algs) if a.init_ask is not None]
         if members:
-            asks = [algs[i].init_ask(states[i], key) for i in members]
-            for i, q, f in zip(members, asks, evaluate_together(members, asks), strict=True):
+            rets, asks = evaluate_together(
+                members, [algs[i].init_ask(states[i], key) for i in members]
+            )
+            for i, q, f in zip(members, asks, rets, strict=True):
                 states[i] = algs[i].init_tell(states[i], q, f)
         return tuple(TrainState(states[k], raw_key, jnp.int32(0)) for k in kind)
 
@@ -222,11 +223,11 @@ def _group_functions(configs: tuple[TrainConfig, ...], same: tuple[int, ...]):
         pre = [i for i, a in enumerate(step_algs) if a.pre_ask is not None]
         if pre:  # the preliminary evaluations, one physics call, before anyone asks
             asks = [step_algs[i].pre_ask(alg_states[i], keys[i]) for i in pre]
-            rets = evaluate_together([kinds[i] for i in pre], asks)
+            rets, asks = evaluate_together([kinds[i] for i in pre], asks)
             for i, q, f in zip(pre, asks, rets, strict=True):
                 alg_states[i] = step_algs[i].pre_tell(alg_states[i], q, f)
         asks = [a.ask(s, k) for a, s, k in zip(step_algs, alg_states, keys, strict=True)]
-        rets = evaluate_together(kinds, asks)
+        rets, asks = evaluate_together(kinds, asks)
         out = [
             a.tell(s, q, f) for a, s, q, f in zip(step_algs, alg_states, asks, rets, strict=True)
         ]

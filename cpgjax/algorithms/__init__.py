@@ -45,6 +45,8 @@ class Ask(NamedTuple):
     set_index: Any = None  # [N] int CPG set each candidate keeps (None: drawn per evaluation)
     fresh: Any = None  # [N] bool: candidates never evaluated before (None: all are)
     history: Any = None  # [N, H, 2] carried delay lines, most recent last (None: zeros)
+    tails: Any = None  # [N, H, 2] the delay lines the evaluation leaves: its evaluator's
+    # (None: the algorithm's signal_tail computes them again from the ask)
 
 
 class Algorithm(NamedTuple):

@@ -198,7 +198,9 @@ def make(
         return jax.random.randint(jax.random.fold_in(key, 1), (n,), 0, n_sets) if n_sets else None
 
     def tail(q: Ask):
-        return None if signal_tail is None else signal_tail(q)
+        if signal_tail is None:
+            return None
+        return signal_tail(q) if q.tails is None else q.tails  # the evaluator's, if told
 
     def init(key: jax.Array) -> EAState:
         k_pop, _ = jax.random.split(key)
