@@ -13,8 +13,9 @@ The delayed kernels of an episode's first ``delay`` steps read (``delay_line``) 
 oscillator's own pre-history (``history``, cpgjax's default) or a delay line carried by
 the individual (``carried``, the authors' code): zeros for a new individual, the last
 signal values of its previous episode for a survivor, passed as ``history[N, H, 2]``
-(``H`` the CPG sets' largest delay; :func:`signal_tail` computes it from an evaluation,
-with the same :func:`signals` the evaluation uses).
+(``H`` the CPG sets' largest delay; :func:`asked` returns it with an evaluation's
+episodes, from the signals the evaluation uses; :func:`signal_tail` computes it again
+from an ``Ask``).
 """
 
 from __future__ import annotations
