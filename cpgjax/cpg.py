@@ -43,6 +43,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cpgjax import traced
 from cpgjax._checks import check_range
 
 SET_NAMES: tuple[str, ...] = ("nominal", "medium", "high")
@@ -164,21 +165,22 @@ def _episode(
     length: int,
     noise_sigma: float | jax.Array,
     max_delay: int,
-    noise: str = "signal",
+    noise: str | jax.Array = "signal",
     fixed_phase: bool | jax.Array = False,
-    noise_start: str = "window",
+    noise_start: str | jax.Array = "window",
     history: jax.Array | None = None,
 ) -> Signal:
     """Cut one episode out of a trajectory ``traj[i] = a(i + 1)`` from ``a(0) = A0``.
 
     ``w`` is the oscillator's weight matrix (state noise steps the oscillator again);
-    ``noise_start`` and ``history`` are the switches of the module docstring.
+    ``noise_start`` and ``history`` are the switches of the module docstring; ``noise``
+    and ``noise_start`` may be flags (:mod:`cpgjax.traced`: True for ``state``, ``episode``).
     """
     if max_delay >= WARMUP_MIN:
         raise ValueError(f"delay {max_delay} is out of range; allowed: < {WARMUP_MIN}")
-    if noise not in NOISE_PLACEMENTS:
+    if not traced.is_flag(noise) and noise not in NOISE_PLACEMENTS:
         raise ValueError(f"noise placement {noise!r}; allowed: {', '.join(NOISE_PLACEMENTS)}")
-    if noise_start not in NOISE_STARTS:
+    if not traced.is_flag(noise_start) and noise_start not in NOISE_STARTS:
         raise ValueError(f"noise start {noise_start!r}; allowed: {', '.join(NOISE_STARTS)}")
     if history is not None and history.shape != (max_delay, 2):
         raise ValueError(f"history of shape {history.shape}; allowed: ({max_delay}, 2)")
@@ -191,24 +193,35 @@ def _episode(
     start = n_warm - max_delay
     sigma = jnp.asarray(noise_sigma, traj.dtype)
     noise_draws = jax.random.normal(k_noise, (length + max_delay, 2), traj.dtype)
+    in_state = traced.when(noise, "noise")
 
     def body(a, n):
         a = step(a, w) + sigma * n  # the next update reads the noisy activation
         return a, a
 
-    if noise_start == "episode":  # noiseless before the episode's first sample
+    def from_episode():  # noiseless before the episode's first sample
         pre = jax.lax.dynamic_slice_in_dim(traj, start, max_delay)
-        if noise == "signal":
+
+        def on_signal():
             ep = jax.lax.dynamic_slice_in_dim(traj, n_warm, length)
-            ep = ep + sigma * noise_draws[max_delay:]
-        else:
-            _, ep = jax.lax.scan(body, traj[n_warm - 1], noise_draws[max_delay:])
-        window = jnp.concatenate([pre, ep])
-    elif noise == "signal":
-        window = jax.lax.dynamic_slice_in_dim(traj, start, length + max_delay)
-        window = window + sigma * noise_draws  # never fed back
-    else:
-        _, window = jax.lax.scan(body, traj[start - 1], noise_draws)
+            return ep + sigma * noise_draws[max_delay:]
+
+        ep = traced.pick(
+            in_state, lambda: jax.lax.scan(body, traj[n_warm - 1], noise_draws[max_delay:])[1],
+            on_signal,
+        )  # fmt: skip
+        return jnp.concatenate([pre, ep])
+
+    def from_window():
+        def on_signal():
+            window = jax.lax.dynamic_slice_in_dim(traj, start, length + max_delay)
+            return window + sigma * noise_draws  # never fed back
+
+        return traced.pick(
+            in_state, lambda: jax.lax.scan(body, traj[start - 1], noise_draws)[1], on_signal
+        )
+
+    window = traced.pick(traced.when(noise_start, "noise_start"), from_episode, from_window)
     current = window[max_delay:]
     if history is not None:  # a carried delay line replaces the oscillator's pre-history
         window = jnp.concatenate([jnp.asarray(history, window.dtype), current])
@@ -224,9 +237,9 @@ def signal(
     length: int,
     noise_sigma: float | jax.Array = 0.0,
     max_delay: int | None = None,
-    noise: str = "signal",
+    noise: str | jax.Array = "signal",
     fixed_phase: bool | jax.Array = False,
-    noise_start: str = "window",
+    noise_start: str | jax.Array = "window",
     history: jax.Array | None = None,
 ) -> Signal:
     """The signal of one episode: warm-up (random, or ``fixed_phase``), then ``length`` steps.
@@ -249,9 +262,9 @@ def set_signal(
     set_index: jax.Array,
     length: int,
     noise_sigma: float | jax.Array = 0.0,
-    noise: str = "signal",
+    noise: str | jax.Array = "signal",
     fixed_phase: bool | jax.Array = False,
-    noise_start: str = "window",
+    noise_start: str | jax.Array = "window",
     history: jax.Array | None = None,
 ) -> Signal:
     """``signal`` for the parameter set ``table[set_index]``."""
@@ -275,9 +288,9 @@ def batch_signal(
     set_index: jax.Array,
     length: int,
     noise_sigma: float | jax.Array = 0.0,
-    noise: str = "signal",
+    noise: str | jax.Array = "signal",
     fixed_phase: jax.Array | None = None,
-    noise_start: str = "window",
+    noise_start: str | jax.Array = "window",
     history: jax.Array | None = None,
 ) -> Signal:
     """Signals for a batch of keys ``[B]`` and set indices ``[B]``: ``[B, T, 2]`` each.

@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from cpgjax import cpg, physics, rbfn
+from cpgjax import cpg, physics, rbfn, traced
 from cpgjax.fields import Checked, setting
 from cpgjax.morphologies import HALF_CHEETAH
 
@@ -125,20 +125,26 @@ def signals(
     fresh: jax.Array | None = None,
     history: jax.Array | None = None,
     noise_sigma: jax.Array | None = None,
+    flags: dict | None = None,
 ) -> tuple[cpg.Signal, jax.Array]:
     """The CPG signals ``[n, T, 2]`` of a batch's episodes and their set indices ``[n]``.
 
     What :func:`episodes` feeds the network, from the same ``key``; ``history[n, H, 2]``
     is each carried delay line (``delay_line="carried"`` only; None there: zeros);
-    ``noise_sigma``: the noise's std as an input (default: the config's).
+    ``noise_sigma``: the noise's std as an input (default: the config's); ``flags``: the
+    protocol switches ``noise``, ``noise_start`` and ``start_phase`` given as flags
+    (:mod:`cpgjax.traced`) instead of the config's values.
     """
+    flags = flags or {}
     k_set, k_sig, _ = jax.random.split(key, 3)
     table = cpg.set_table(config.cpg_sets)
     if set_index is None:
         set_index = jax.random.randint(k_set, (n,), 0, len(config.cpg_sets))
-    fixed = jnp.zeros(n, bool)
-    if config.start_phase == "fixed":
-        fixed = jnp.ones(n, bool) if fresh is None else jnp.asarray(fresh, bool)
+    fixed = traced.pick(
+        flags.get("start_phase", config.start_phase == "fixed"),
+        lambda: jnp.ones(n, bool) if fresh is None else jnp.asarray(fresh, bool),
+        lambda: jnp.zeros(n, bool),
+    )
     if config.delay_line == "carried":
         if history is None:
             history = jnp.zeros((n, table.max_delay, 2), jnp.float32)
@@ -150,9 +156,9 @@ def signals(
         set_index,
         config.steps,
         config.noise_sigma if noise_sigma is None else noise_sigma,
-        config.noise_placement,
+        flags.get("noise", config.noise_placement),
         fixed,
-        config.noise_start,
+        flags.get("noise_start", config.noise_start),
         history,
     )
     return sig, set_index
@@ -179,10 +185,10 @@ def signal_tail(config: EvalConfig, q) -> jax.Array:
     return _tail(config, sig.current, q.history)
 
 
-def _episodes(config, theta, key, set_index, fresh, history, noise_sigma):
+def _episodes(config, theta, key, set_index, fresh, history, noise_sigma, flags=None):
     n = theta.shape[0]
     _, _, k_reset = jax.random.split(key, 3)
-    sig, set_index = signals(config, key, n, set_index, fresh, history, noise_sigma)
+    sig, set_index = signals(config, key, n, set_index, fresh, history, noise_sigma, flags)
     params = jax.vmap(lambda t: unravel(config, t))(theta)
     acts = jax.vmap(lambda p, s: rbfn.actions(p, s, config.network))(params, sig)
     qpos0, qvel0 = jax.vmap(lambda k: physics.reset_state(k, config.morph))(
@@ -210,11 +216,11 @@ def episodes(
     return _episodes(config, theta, key, set_index, fresh, history, noise_sigma)[0]
 
 
-def asked(config: EvalConfig, q):
+def asked(config: EvalConfig, q, flags: dict | None = None):
     """The episodes an ``Ask`` ``q`` asks for, and the ask with the delay lines they leave
     (``q.tails``, under ``delay_line="carried"``: :func:`signal_tail` of the same signals,
-    computed once)."""
-    ep, sig = _episodes(config, q.candidates, q.key, q.set_index, q.fresh, q.history, None)
+    computed once); ``flags``: :func:`signals`'."""
+    ep, sig = _episodes(config, q.candidates, q.key, q.set_index, q.fresh, q.history, None, flags)
     if config.delay_line == "carried":
         q = q._replace(tails=_tail(config, sig.current, q.history))
     return ep, q

@@ -25,7 +25,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import cpg
+from cpgjax import cpg, traced
 from cpgjax.fields import Checked, ConfigError, setting
 
 
@@ -103,11 +103,14 @@ def centre_bound() -> float:
     return bound
 
 
-def init(key: jax.Array, config: RBFNConfig = RBFNConfig(), clamp: bool = True) -> Params:
+def init(
+    key: jax.Array, config: RBFNConfig = RBFNConfig(), clamp: bool | jax.Array = True
+) -> Params:
     """Random parameters ``N(init_mean, init_std^2)`` (paper IV.B: no warm start).
 
     ``clamp`` (default, cpgjax) clamps learned centres to the signal's range; ``False``
-    leaves them as drawn, as the authors' initial population (only children are clamped).
+    leaves them as drawn, as the authors' initial population (only children are clamped);
+    a flag (:mod:`cpgjax.traced`) chooses per member.
     """
     kw, kc = jax.random.split(key)
     weights = config.init_mean + config.init_std * jax.random.normal(
@@ -116,8 +119,10 @@ def init(key: jax.Array, config: RBFNConfig = RBFNConfig(), clamp: bool = True) 
     centres = None
     if config.learn_centres:
         centres = config.init_mean + config.init_std * jax.random.normal(kc, (config.n_kernels, 2))
-        if clamp:
-            centres = jnp.clip(centres, -centre_bound(), centre_bound())
+        raw = centres
+        centres = traced.pick(
+            clamp, lambda: jnp.clip(raw, -centre_bound(), centre_bound()), lambda: raw
+        )
     return Params(weights, centres)
 
 

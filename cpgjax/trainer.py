@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import evaluate
+from cpgjax import evaluate, traced
 from cpgjax.algorithms import Algorithm, Metrics, registry
 from cpgjax.config import EVALUATION_SWITCHES, SEED_LIMIT, Protocol, TrainConfig
 from cpgjax.fields import ConfigError, check_range
@@ -68,15 +68,29 @@ def distinct(configs) -> tuple[TrainConfig, ...]:
     return tuple(dict.fromkeys(essence(c) for c in configs))
 
 
-def build_algorithm(config: TrainConfig) -> Algorithm:
+def structure(config: TrainConfig) -> TrainConfig:
+    """``config``'s :func:`essence` with every switch that can be traced (:mod:`cpgjax.traced`)
+    at the paper's default: members of one structure differ only in values, not shapes,
+    and train as one traced member (:func:`make_group`)."""
+    e = essence(config)
+    base = Protocol()
+    return dataclasses.replace(
+        e, protocol=dataclasses.replace(e.protocol, **{n: getattr(base, n) for n in traced.VALUES})
+    )
+
+
+def build_algorithm(config: TrainConfig, flags: dict | None = None) -> Algorithm:
     """The configured strategy (:mod:`cpgjax.algorithms.registry`), built from the
-    configuration's essence (:func:`essence`); the trainer evaluates."""
+    configuration's essence (:func:`essence`); the trainer evaluates.  ``flags``: switches
+    read as flags (:mod:`cpgjax.traced`) instead of the protocol's values."""
     config = essence(config)
+    flags = flags or {}
     ec = config.eval_config
     own_sets = config.protocol.cpg_assignment == "individual" and len(ec.cpg_sets) > 1
     p = config.protocol
+    clamp = flags.get("initial_clamp", p.initial_clamp)
     build = registry.Build(
-        init_theta=functools.partial(evaluate.init_theta, config=ec, clamp=p.initial_clamp),
+        init_theta=functools.partial(evaluate.init_theta, config=ec, clamp=clamp),
         project=functools.partial(evaluate.project, ec),
         n_sets=len(ec.cpg_sets) if own_sets else 0,
         dim=evaluate.dim(ec),
@@ -84,8 +98,76 @@ def build_algorithm(config: TrainConfig) -> Algorithm:
         signal_tail=functools.partial(evaluate.signal_tail, ec)
         if p.delay_line == "carried"
         else None,
+        flags=flags,
     )
     return registry.get(config.strategy).make(config.settings, build)
+
+
+EVALUATION_FLAGS = ("noise", "noise_start", "start_phase")
+"""The traced switches the evaluation reads (:func:`cpgjax.evaluate.signals`); the others
+(:data:`cpgjax.traced.VALUES`) are the algorithm's and the initial parameters'."""
+
+
+class _Kind(NamedTuple):
+    """Members of one :func:`structure`, trained as one: plain for one member; for several,
+    vmapped over a member axis with each member's differing switches as flags."""
+
+    members: tuple[int, ...]  # indices into the list of essences it was formed from
+    config: TrainConfig  # the first member's essence
+    alg: Algorithm  # built from it (what every member's algorithm has and lacks)
+    flags: dict | None  # switch -> [m] bool, each member's flag; None: one member
+
+    def call(self, fn, *args, shared=()):
+        """``fn(algorithm, evaluation flags, *args)`` for every member: its arguments (and
+        results) with a leading member axis when stacked, but those at indices ``shared``."""
+        if self.flags is None:
+            return fn(self.alg, {}, *args)
+        axes = (0,) + tuple(None if i in shared else 0 for i in range(len(args)))
+
+        def one(flags, *a):
+            alg = build_algorithm(self.config, flags)
+            return fn(alg, {k: v for k, v in flags.items() if k in EVALUATION_FLAGS}, *a)
+
+        return jax.vmap(one, in_axes=axes, axis_size=len(self.members))(self.flags, *args)
+
+
+def _kinds(essences) -> tuple[_Kind, ...]:
+    """``essences`` grouped by :func:`structure` (in order of first use), each group's
+    members' differing traced switches as flags."""
+    groups: dict = {}
+    for i, e in enumerate(essences):
+        groups.setdefault(structure(e), []).append(i)
+    kinds = []
+    for members in groups.values():
+        config, flags = essences[members[0]], None
+        if len(members) > 1:
+            values = {n: [getattr(essences[i].protocol, n) for i in members] for n in traced.VALUES}
+            flags = {
+                n: jnp.asarray([traced.flag(n, v) for v in vs])
+                for n, vs in values.items()
+                if len(set(vs)) > 1
+            }
+        kinds.append(_Kind(tuple(members), config, build_algorithm(config), flags))
+    return tuple(kinds)
+
+
+def _flat(kind: _Kind, tree):
+    """A kind's batch with its member axis merged into the next (the plain kind's as it is)."""
+    if kind.flags is None:
+        return tree
+    return jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), tree)
+
+
+def _stack(trees):
+    return jax.tree_util.tree_map(lambda *x: jnp.stack(x), *trees)
+
+
+def _unstack(kind: _Kind, tree, axis: int = 0) -> list:
+    """Each member's part of a kind's result (the tree itself for a plain kind)."""
+    if kind.flags is None:
+        return [tree]
+    take = lambda i: jax.tree_util.tree_map(lambda x: jnp.take(x, i, axis=axis), tree)  # noqa: E731
+    return [take(i) for i in range(len(kind.members))]
 
 
 def seed_keys(seeds) -> np.ndarray:
@@ -184,61 +266,87 @@ def _group_functions(configs: tuple[TrainConfig, ...], same: tuple[int, ...]):
     Members of one essence (:func:`essence`) compute the same numbers from the same
     state: ``init`` starts each essence once; ``chunk`` trains once each member that
     ``same`` (:func:`check_same`) says shares another's state, and returns it that one's.
+    Members of one :func:`structure` are traced as one member, vmapped over a member axis
+    (:class:`_Kind`): XLA compiles each structure's code once.
     """
     essences = [essence(c) for c in configs]
     unique = tuple(dict.fromkeys(essences))
     kind = [unique.index(e) for e in essences]  # each member's essence
     algs = tuple(build_algorithm(c) for c in unique)
-    ecs = tuple(c.eval_config for c in unique)
     trained = sorted(set(same))  # the members a chunk trains
     own = [trained.index(j) for j in same]  # each member's trained one
 
     def evaluate_together(kinds, asks):
-        """Returns of the asks of members of these essences, all in one physics call, and
-        the asks told what their evaluation leaves (:func:`evaluate.asked`)."""
-        told = [evaluate.asked(ecs[k], q) for k, q in zip(kinds, asks, strict=True)]
-        eps, asks = [e for e, _ in told], [q for _, q in told]
+        """Returns of the asks of these kinds, all in one physics call, and the asks told
+        what their evaluation leaves (:func:`evaluate.asked`)."""
+        told = [k.call(lambda a, fl, q, k=k: evaluate.asked(k.config.eval_config, q, fl), q)
+                for k, q in zip(kinds, asks, strict=True)]  # fmt: skip
+        eps = [_flat(k, e) for k, (e, _) in zip(kinds, told, strict=True)]
         batch = jax.tree_util.tree_map(lambda *x: jnp.concatenate(x), *eps)
-        ret = evaluate.simulate(ecs[0], batch).ret
-        return jnp.split(ret, np.cumsum([q.candidates.shape[0] for q in asks])[:-1]), asks
+        ret = evaluate.simulate(kinds[0].config.eval_config, batch).ret
+        rets = jnp.split(ret, np.cumsum([e.set_index.shape[0] for e in eps])[:-1])
+        rets = [r if k.flags is None else r.reshape(len(k.members), -1)
+                for k, r in zip(kinds, rets, strict=True)]  # fmt: skip
+        return rets, [q for _, q in told]
+
+    def told(kinds, states, keys, asking, telling, shared=()):
+        """``telling`` of the kinds whose algorithm has ``asking`` (with ``keys``, one per
+        kind; ``shared=(1,)``: the same key for every member), their asks evaluated in one
+        physics call; the others' states as they were."""
+        which = [i for i, k in enumerate(kinds) if getattr(k.alg, asking) is not None]
+        if not which:
+            return states
+        asks = [kinds[i].call(lambda a, fl, s, kk: getattr(a, asking)(s, kk), states[i],
+                              keys[i], shared=shared) for i in which]  # fmt: skip
+        rets, asks = evaluate_together([kinds[i] for i in which], asks)
+        states = list(states)
+        for i, q, f in zip(which, asks, rets, strict=True):
+            states[i] = kinds[i].call(lambda a, fl, s, q, f: getattr(a, telling)(s, q, f),
+                                      states[i], q, f)  # fmt: skip
+        return states
+
+    init_kinds = _kinds(unique)
 
     def init_one(raw_key: jax.Array):
         key = jax.random.fold_in(jax.random.wrap_key_data(raw_key), 0)
-        states = [a.init(key) for a in algs]
-        members = [i for i, a in enumerate(algs) if a.init_ask is not None]
-        if members:
-            rets, asks = evaluate_together(
-                members, [algs[i].init_ask(states[i], key) for i in members]
-            )
-            for i, q, f in zip(members, asks, rets, strict=True):
-                states[i] = algs[i].init_tell(states[i], q, f)
-        return tuple(TrainState(states[k], raw_key, jnp.int32(0)) for k in kind)
+        states = [k.call(lambda a, fl, kk: a.init(kk), key, shared=(0,)) for k in init_kinds]
+        keys = [key] * len(init_kinds)
+        states = told(init_kinds, states, keys, "init_ask", "init_tell", shared=(1,))
+        per = [None] * len(unique)
+        for k, s in zip(init_kinds, states, strict=True):
+            for i, part in zip(k.members, _unstack(k, s), strict=True):
+                per[i] = part
+        return tuple(TrainState(per[k], raw_key, jnp.int32(0)) for k in kind)
 
-    kinds = [kind[j] for j in trained]
-    step_algs = [algs[k] for k in kinds]
+    step_kinds = _kinds([essences[j] for j in trained])
 
     def step_all(states, _):
-        keys = [_generation_key(s) for s in states]
-        alg_states = [s.alg for s in states]
-        pre = [i for i, a in enumerate(step_algs) if a.pre_ask is not None]
-        if pre:  # the preliminary evaluations, one physics call, before anyone asks
-            asks = [step_algs[i].pre_ask(alg_states[i], keys[i]) for i in pre]
-            rets, asks = evaluate_together([kinds[i] for i in pre], asks)
-            for i, q, f in zip(pre, asks, rets, strict=True):
-                alg_states[i] = step_algs[i].pre_tell(alg_states[i], q, f)
-        asks = [a.ask(s, k) for a, s, k in zip(step_algs, alg_states, keys, strict=True)]
-        rets, asks = evaluate_together(kinds, asks)
-        out = [
-            a.tell(s, q, f) for a, s, q, f in zip(step_algs, alg_states, asks, rets, strict=True)
-        ]
+        keys = [k.call(lambda a, fl, t: _generation_key(t), t)
+                for k, t in zip(step_kinds, states, strict=True)]  # fmt: skip
+        alg_states = told(step_kinds, [s.alg for s in states], keys, "pre_ask", "pre_tell")
+        asks = [k.call(lambda a, fl, s, kk: a.ask(s, kk), s, kk)
+                for k, s, kk in zip(step_kinds, alg_states, keys, strict=True)]  # fmt: skip
+        rets, asks = evaluate_together(step_kinds, asks)
+        out = [k.call(lambda a, fl, s, q, f: a.tell(s, q, f), s, q, f)
+               for k, s, q, f in zip(step_kinds, alg_states, asks, rets, strict=True)]  # fmt: skip
         new = tuple(
             TrainState(o[0], s.key, s.generation + 1) for o, s in zip(out, states, strict=True)
         )
         return new, tuple(o[1] for o in out)
 
     def chunk_one(states, n: int):
-        mine, metrics = jax.lax.scan(step_all, tuple(states[j] for j in trained), None, length=n)
-        return tuple(mine[k] for k in own), tuple(metrics[k] for k in own)
+        mine = [states[j] for j in trained]
+        stacked = tuple(
+            mine[k.members[0]] if k.flags is None else _stack([mine[i] for i in k.members])
+            for k in step_kinds
+        )
+        stacked, metrics = jax.lax.scan(step_all, stacked, None, length=n)
+        done, ms = [None] * len(trained), [None] * len(trained)
+        for k, s, m in zip(step_kinds, stacked, metrics, strict=True):
+            for i, part, mm in zip(k.members, _unstack(k, s), _unstack(k, m, axis=1),
+                                   strict=True):  # fmt: skip
+                done[i], ms[i] = part, mm
+        return tuple(done[k] for k in own), tuple(ms[k] for k in own)
 
     def best_one(states):
         return tuple(algs[k].best(s.alg) for k, s in zip(kind, states, strict=True))

@@ -332,6 +332,7 @@ def test_trainer_runs_the_pre_evaluations_in_a_call_of_their_own(monkeypatch):
     sizes = []
     monkeypatch.setattr(trainer, "build_algorithm", lambda c: c.alg)
     monkeypatch.setattr(trainer, "essence", lambda c: c)  # each stand-in its own essence
+    monkeypatch.setattr(trainer, "structure", lambda c: c)  # and its own structure
     monkeypatch.setattr(evaluate, "simulate", _fake_simulate(sizes))
     _, init_one, chunk_one, _ = trainer._group_functions(tuple(configs), (0, 1))
     raw = jax.random.key_data(jax.random.key(3))

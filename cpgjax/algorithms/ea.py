@@ -68,6 +68,7 @@ from typing import NamedTuple
 import jax
 import jax.numpy as jnp
 
+from cpgjax import traced
 from cpgjax.algorithms import Algorithm, Ask, Metrics, rank_key, summarise
 from cpgjax.fields import Checked, check_value, setting
 
@@ -132,26 +133,35 @@ def proportional_index(f: jax.Array, u: jax.Array) -> jax.Array:
     return jnp.where(jnp.any(hit, axis=1), jnp.argmax(hit, axis=1), jnp.argmax(finite))
 
 
-def roulette_select(key: jax.Array, f: jax.Array, n: int, rule: str = "shifted") -> jax.Array:
-    """Indices ``[n]`` of parents drawn with replacement by roulette wheel (``rule``)."""
-    if rule == "proportional":
-        return proportional_index(f, jax.random.uniform(key, (n,), f.dtype))
-    return jax.random.choice(key, f.shape[0], (n,), replace=True, p=roulette_probabilities(f))
+def roulette_select(key: jax.Array, f: jax.Array, n: int, rule="shifted") -> jax.Array:
+    """Indices ``[n]`` of parents drawn with replacement by roulette wheel (``rule``, or
+    its flag: :mod:`cpgjax.traced`)."""
+    return traced.pick(
+        traced.when(rule, "selection"),
+        lambda: proportional_index(f, jax.random.uniform(key, (n,), f.dtype)),
+        lambda: jax.random.choice(key, f.shape[0], (n,), replace=True, p=roulette_probabilities(f)),
+    )
 
 
 def mutate(
-    key: jax.Array, parents: jax.Array, n_mutated: int, sigma: float, draw: str = "distinct"
+    key: jax.Array, parents: jax.Array, n_mutated: int, sigma: float, draw="distinct"
 ) -> jax.Array:
-    """Add ``N(0, sigma^2)`` to ``n_mutated`` random entries of each row (``draw``: see top)."""
+    """Add ``N(0, sigma^2)`` to ``n_mutated`` random entries of each row (``draw``, or its
+    flag: see top)."""
     k_pick, k_noise = jax.random.split(key)
     n, d = parents.shape
-    if draw == "replacement":
+
+    def with_replacement():
         idx = jax.random.randint(k_pick, (n, n_mutated), 0, d)
         noise = sigma * jax.random.normal(k_noise, (n, n_mutated), parents.dtype)
         return parents.at[jnp.arange(n)[:, None], idx].add(noise)  # repeats add up
-    ranks = jnp.argsort(jax.random.uniform(k_pick, (n, d)), axis=1).argsort(axis=1)
-    mask = ranks < n_mutated
-    return parents + jnp.where(mask, sigma * jax.random.normal(k_noise, (n, d)), 0.0)
+
+    def distinct():
+        ranks = jnp.argsort(jax.random.uniform(k_pick, (n, d)), axis=1).argsort(axis=1)
+        mask = ranks < n_mutated
+        return parents + jnp.where(mask, sigma * jax.random.normal(k_noise, (n, d)), 0.0)
+
+    return traced.pick(traced.when(draw, "mutation_draw"), with_replacement, distinct)
 
 
 def survivors(f: jax.Array, n: int) -> jax.Array:
@@ -165,8 +175,9 @@ def truncate(population: jax.Array, f: jax.Array, n: int) -> tuple[jax.Array, ja
     return population[order], f[order]
 
 
-def _check(name: str, value: str, allowed: tuple[str, ...]) -> None:
-    check_value(name, value, {"choices": allowed})
+def _check(name: str, value, allowed: tuple[str, ...]) -> None:
+    if not traced.is_flag(value):
+        check_value(name, value, {"choices": allowed})
 
 
 def make(
@@ -175,9 +186,9 @@ def make(
     project=lambda x: x,
     n_sets: int = 0,
     *,
-    selection: str = "shifted",
+    selection="shifted",
     selection_values: str = "previous",
-    mutation_draw: str = "distinct",
+    mutation_draw="distinct",
     signal_tail=None,
 ) -> Algorithm:
     """Algorithm 1 over flat parameters.
@@ -186,7 +197,8 @@ def make(
     maps parameters back into their allowed range after mutation.  ``n_sets > 0`` gives
     each individual a CPG set of its own, drawn when it is created.  ``selection``,
     ``selection_values``, ``mutation_draw`` and ``signal_tail`` (``Ask -> [N, H, 2]``,
-    a carried delay line) are the switches of the module docstring.
+    a carried delay line) are the switches of the module docstring (``selection`` and
+    ``mutation_draw`` may be flags: :mod:`cpgjax.traced`).
     """
     _check("selection", selection, SELECTIONS)
     _check("selection_values", selection_values, SELECTION_VALUES)

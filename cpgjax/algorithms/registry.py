@@ -33,6 +33,7 @@ class Build:
     dim: int  # length of the flat parameter vector
     protocol: Any = None  # the run's cpgjax.config.Protocol (the EA's switches)
     signal_tail: Callable | None = None  # Ask -> [N, H, 2] (a carried delay line), or None
+    flags: Any = None  # {switch: flag} read instead of the protocol's values (cpgjax.traced)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -65,11 +66,12 @@ class Strategy:
 def _ea(settings: ea.EAConfig, b: Build) -> Algorithm:
     p = b.protocol
     switches = {}
-    if p is not None:  # the protocol's EA switches (cpgjax.config.Protocol)
+    if p is not None:  # the protocol's EA switches (cpgjax.config.Protocol), or their flags
+        flags = b.flags or {}
         switches = dict(
-            selection=p.selection,
+            selection=flags.get("selection", p.selection),
             selection_values=p.selection_values,
-            mutation_draw=p.mutation_draw,
+            mutation_draw=flags.get("mutation_draw", p.mutation_draw),
         )
     return ea.make(
         settings, b.init_theta, project=b.project, n_sets=b.n_sets, signal_tail=b.signal_tail,

@@ -1,0 +1,44 @@
+"""How cpgjax's programs are lowered on the CPU: the same numbers, compiled in about half the time.
+
+JAX lowers its threefry hash (behind every ``jax.random`` call) for the CPU as a rolled
+loop (a ``fori_loop`` of five steps of four rounds), and for GPUs unrolled, as one
+function of the twenty rounds.  XLA's CPU compiler spends about half a second on each
+rolled loop, one per random call site and per vmapped member, so the C engine's training
+programs, which have hundreds, compile mostly loops.  :func:`unroll_threefry` lowers the hash
+on the CPU as JAX does on GPUs: the same integer operations in the same order, so every
+random bit is the same (the Random123 known-answer vectors are tested), and a training
+program compiles in about half the time (the noise study's scaled-down program on a
+2-core CPU: 57 s instead of 88 s, with its members traced together).
+
+Importing :mod:`cpgjax` applies it once for the process (it changes no program's results,
+only how long XLA takes to compile it, for any JAX code in the process).
+"""
+
+from __future__ import annotations
+
+import logging
+
+log = logging.getLogger(__name__)
+
+
+def unroll_threefry() -> bool:
+    """Lower ``threefry2x32`` on the CPU with JAX's own unrolled rule (its GPU default).
+
+    Returns whether it could: the rule is JAX's internal one, so another JAX version may
+    not have it; then JAX's default stays (slower compiles, the same numbers).
+    """
+    try:
+        from jax._src.random import threefry2x32 as impl
+        from jax.extend.random import threefry2x32_p
+        from jax.interpreters import mlir
+
+        rule = impl._threefry2x32_lowering_rule  # the unrolled lowering, emitted out of line
+    except (ImportError, AttributeError) as e:
+        log.debug("threefry kept rolled on the CPU: %s", e)
+        return False
+    mlir.register_lowering(threefry2x32_p, rule, platform="cpu")
+    return True
+
+
+UNROLLED = unroll_threefry()
+"""Whether threefry is lowered unrolled on the CPU in this process."""

@@ -1,0 +1,37 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+from jax.extend.random import threefry_2x32
+
+from cpgjax import lowering
+
+# Random123's known-answer vectors of threefry2x32 with 20 rounds: (key, counter) -> output
+KAT = [
+    ((0x00000000, 0x00000000), (0x00000000, 0x00000000), (0x6B200159, 0x99BA4EFE)),
+    ((0xFFFFFFFF, 0xFFFFFFFF), (0xFFFFFFFF, 0xFFFFFFFF), (0x1CB996FC, 0xBB002BE7)),
+    ((0x13198A2E, 0x03707344), (0x243F6A88, 0x85A308D3), (0xC4923A9C, 0x483DF7A0)),
+]
+
+
+@pytest.mark.parametrize("key, counter, expect", KAT)
+def test_unrolled_threefry_gives_the_known_answers(key, counter, expect):
+    assert lowering.UNROLLED  # the tested JAX has the rule
+    out = jax.jit(threefry_2x32)(jnp.array(key, jnp.uint32), jnp.array(counter, jnp.uint32))
+    np.testing.assert_array_equal(np.asarray(out), np.array(expect, np.uint32))
+
+
+def test_random_bits_compile_without_a_loop_and_equal_the_rolled_hash():
+    from jax._src.random import threefry2x32 as impl
+
+    def bits(k):
+        return jax.random.bits(jax.random.key(k), (1000,))
+
+    text = jax.jit(bits).lower(7).as_text()
+    assert "stablehlo.while" not in text  # unrolled on the CPU
+    k1, k2 = jnp.uint32(0), jnp.uint32(7)
+    x = jnp.arange(1000, dtype=jnp.uint32)
+    rolled = impl._threefry2x32_lowering(k1, k2, x, x ^ jnp.uint32(0xDEADBEEF), True)
+    unrolled = jax.jit(threefry_2x32)(jnp.stack([k1, k2]),
+                                      jnp.concatenate([x, x ^ jnp.uint32(0xDEADBEEF)]))  # fmt: skip
+    np.testing.assert_array_equal(np.concatenate([np.asarray(r) for r in rolled]), unrolled)
