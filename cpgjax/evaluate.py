@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
+import cpgjax.lowering  # noqa: F401  (threefry unrolled on the CPU before any program lowers)
 from cpgjax import cpg, physics, rbfn, traced
 from cpgjax.fields import Checked, setting
 from cpgjax.morphologies import HALF_CHEETAH

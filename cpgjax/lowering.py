@@ -10,8 +10,9 @@ random bit is the same (the Random123 known-answer vectors are tested), and a tr
 program compiles in about half the time (the noise study's scaled-down program on a
 2-core CPU: 57 s instead of 88 s, with its members traced together).
 
-Importing :mod:`cpgjax` applies it once for the process (it changes no program's results,
-only how long XLA takes to compile it, for any JAX code in the process).
+Importing this module (as :mod:`cpgjax.evaluate` does, so every training and evaluation
+program) applies it once for the process: it changes no program's results, only how long
+XLA takes to compile it, for any JAX code in the process.
 """
 
 from __future__ import annotations

@@ -122,25 +122,26 @@ def _compiles_path() -> Path:
 
 def _compile_key(e) -> str:
     m = e.members[0]
-    return f"{m.backend} {m.body}"
+    return f"{m.backend} {m.body} per structure"
 
 
 def compile_estimate(e) -> float | None:
     """Seconds the program of ``e``'s members should take to compile on this host: the last
-    program's seconds per distinct member (:func:`remember_compile`) times this one's; None
-    when this host has compiled none for this engine and body."""
+    program's seconds per member structure (:func:`remember_compile`; members of one
+    structure compile as one traced member) times this one's; None when this host has
+    compiled none for this engine and body."""
     from cpgjax import trainer
 
     try:
         per = json.loads(_compiles_path().read_text())[_compile_key(e)]
-        return float(per) * len(trainer.distinct(e.members))
+        return float(per) * len(trainer.structures(e.members))
     except (OSError, ValueError, KeyError, TypeError):
         return None
 
 
 def remember_compile(e, seconds: float) -> None:
-    """Keep ``seconds`` (a program's compile, initialisation and first chunk) per distinct
-    member for :func:`compile_estimate`; a cache that cannot be written is left alone."""
+    """Keep ``seconds`` (a program's compile, initialisation and first chunk) per member
+    structure for :func:`compile_estimate`; a cache that cannot be written is left alone."""
     from cpgjax import io, trainer
 
     path = _compiles_path()
@@ -149,7 +150,7 @@ def remember_compile(e, seconds: float) -> None:
         known = known if isinstance(known, dict) else {}
     except (OSError, ValueError):
         known = {}
-    known[_compile_key(e)] = seconds / max(len(trainer.distinct(e.members)), 1)
+    known[_compile_key(e)] = seconds / max(len(trainer.structures(e.members)), 1)
     try:
         io.write_json(path, known)
     except OSError:

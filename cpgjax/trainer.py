@@ -79,6 +79,12 @@ def structure(config: TrainConfig) -> TrainConfig:
     )
 
 
+def structures(configs) -> tuple[TrainConfig, ...]:
+    """The structures of ``configs`` (:func:`structure`), each once: how many members a
+    group's programs compile."""
+    return tuple(dict.fromkeys(structure(c) for c in configs))
+
+
 def build_algorithm(config: TrainConfig, flags: dict | None = None) -> Algorithm:
     """The configured strategy (:mod:`cpgjax.algorithms.registry`), built from the
     configuration's essence (:func:`essence`); the trainer evaluates.  ``flags``: switches

@@ -84,7 +84,7 @@ def test_the_bar_estimates_the_compile_from_the_last_one_and_the_time_left(
     capsys, tmp_path, monkeypatch
 ):
     """The first program on a host says only that it compiles; its time to the first chunk
-    is remembered per distinct member, and the next program's bar gives it as an estimate.
+    is remembered per member structure, and the next program's bar gives it as an estimate.
     The time left is the generations left at the bar's rate plus the final evaluation's env
     steps at the training's env steps a second."""
     monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path))
@@ -105,7 +105,7 @@ def test_the_bar_estimates_the_compile_from_the_last_one_and_the_time_left(
     err = capsys.readouterr().err
     assert "left with the final evaluation" in err
     per = json.loads((tmp_path / "cpgjax" / progress.COMPILES_FILE).read_text())
-    per = per[f"{members[0].backend} {members[0].body}"]
+    per = per[f"{members[0].backend} {members[0].body} per structure"]
     assert per > 0 and progress.compile_estimate(start) == pytest.approx(2 * per)
     again = progress.console()
     again(start)
