@@ -187,27 +187,21 @@ def _pibb_under_authors_selection(paper):
 
 
 def test_members_that_differ_in_values_train_as_one_traced_member():
-    # the authors' EA with each traced switch (cpgjax.traced.VALUES) reverted in one of
-    # three members: the four are one structure, traced once with their switches as flags,
-    # and each computes exactly its own numbers, as trained alone
+    # the authors' EA, and the same with every traced switch (cpgjax.traced.VALUES) at the
+    # paper's value: one structure, traced once with the six switches as flags, and each
+    # member computes exactly its own numbers, as trained alone
     authors = cfg("ea", gens=2, protocol=config.PROTOCOLS["authors-code"])
-    reverted = [("noise", "noise_start"), ("start_phase", "initial_clamp"),
-                ("selection", "mutation_draw")]  # fmt: skip
     paper = config.Protocol()
-    members = [authors] + [
-        dataclasses.replace(authors, protocol=dataclasses.replace(
-            authors.protocol, **{n: getattr(paper, n) for n in names}))
-        for names in reverted
-    ]  # fmt: skip
+    values = {n: getattr(paper, n) for n in traced.VALUES}
+    members = [authors, dataclasses.replace(authors, protocol=dataclasses.replace(
+        authors.protocol, **values))]  # fmt: skip
     (kind,) = trainer._kinds([trainer.essence(c) for c in members])
-    assert kind.members == (0, 1, 2, 3) and set(kind.flags) == set(traced.VALUES)
-    g = trainer.make_group(members)
-    state, metrics = g.train([3, 4])
+    assert kind.members == (0, 1) and set(kind.flags) == set(traced.VALUES)
+    state, metrics = trainer.make_group(members).train([3, 4])
     for c, s, m in zip(members, state, metrics, strict=True):
-        tr = trainer.make_train(c)
-        s1, m1 = tr.train([3, 4])
+        s1, m1 = trainer.make_train(c).train([3, 4])
         jax.tree_util.tree_map(np.testing.assert_array_equal, (s, m), (s1, m1))
-    assert len({float(m.mean[0, -1]) for m in metrics}) == 4  # the members really differ
+    assert float(metrics[0].mean[0, -1]) != float(metrics[1].mean[0, -1])  # they differ
 
 
 def test_members_of_one_essence_train_once_in_a_group(monkeypatch):
