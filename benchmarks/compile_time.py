@@ -8,7 +8,9 @@ compile is most of a scaled-down call.  Rows, each a fresh process (nothing cach
 - ``members apart``: every distinct member traced on its own (the structure of each
   member is its essence);
 - ``rolled threefry``: JAX's own CPU lowering of the hash (a loop per random call site);
-- ``both``: members apart and rolled threefry (how cpgjax compiled before either).
+- ``both``: members apart and rolled threefry (how cpgjax compiled before either);
+- ``fusion emitters``: as shipped but with XLA's default CPU emitters
+  (:data:`cpgjax.lowering.COMPILER_OPTIONS` left out).
 
 Each row times the initial populations' program and the first chunk's (lowering and XLA's
 compile apart) and checks that every member's states and metrics after ``--generations``
@@ -26,7 +28,7 @@ import subprocess
 import sys
 import time
 
-ROWS = ("cpgjax", "members apart", "rolled threefry", "both")
+ROWS = ("cpgjax", "members apart", "rolled threefry", "both", "fusion emitters")
 
 
 def _row(study: str, row: str, generations: int, steps: int) -> dict:
@@ -41,6 +43,10 @@ def _row(study: str, row: str, generations: int, steps: int) -> dict:
         from jax.interpreters import mlir
 
         mlir.register_lowering(threefry2x32_p, impl._threefry2x32_cpu_lowering_rule, platform="cpu")
+    if row == "fusion emitters":
+        from cpgjax import lowering
+
+        lowering.COMPILER_OPTIONS.clear()  # read when the trainer's programs are jitted
     if row in ("members apart", "both"):
         trainer.structure = trainer.essence  # each distinct member its own structure
     runs = experiments.study(study).runs

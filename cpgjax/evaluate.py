@@ -21,7 +21,6 @@ from an ``Ask``).
 from __future__ import annotations
 
 import dataclasses
-import functools
 import logging
 import threading
 from typing import NamedTuple
@@ -30,8 +29,7 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-import cpgjax.lowering  # noqa: F401  (threefry unrolled on the CPU before any program lowers)
-from cpgjax import cpg, physics, rbfn, traced
+from cpgjax import cpg, lowering, physics, rbfn, traced  # lowering: threefry unrolled first
 from cpgjax.fields import Checked, setting
 from cpgjax.morphologies import HALF_CHEETAH
 
@@ -254,7 +252,7 @@ def rollout(
     return simulate(config, episodes(config, theta, key, set_index, fresh, history, noise_sigma))
 
 
-@functools.partial(jax.jit, static_argnums=0)
+@lowering.jit(static_argnums=0)
 def _assessed(config: EvalConfig, theta, key, set_index, noise_sigma) -> Outcome:
     """:func:`assess`'s batch, compiled once per configuration and shape (sigma an input)."""
     return rollout(config, theta, key, set_index, noise_sigma=noise_sigma)

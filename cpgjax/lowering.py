@@ -1,4 +1,4 @@
-"""How cpgjax's programs are lowered on the CPU: the same numbers, compiled in about half the time.
+"""How cpgjax's programs are lowered and compiled on the CPU: the same numbers, in less time.
 
 JAX lowers its threefry hash (behind every ``jax.random`` call) for the CPU as a rolled
 loop (a ``fori_loop`` of five steps of four rounds), and for GPUs unrolled, as one
@@ -13,11 +13,21 @@ program compiles in about half the time (the noise study's scaled-down program o
 Importing this module (as :mod:`cpgjax.evaluate` does, so every training and evaluation
 program) applies it once for the process: it changes no program's results, only how long
 XLA takes to compile it, for any JAX code in the process.
+
+:func:`jit` compiles cpgjax's own programs (training, evaluation) with XLA's CPU loop
+emitters instead of its newer fusion emitters (``xla_cpu_use_fusion_emitters``): the same
+machine arithmetic for these programs (every study's scaled-down members bit for bit,
+``benchmarks/compile_time.py``), in about 30 % less of XLA's compile time (the noise
+study's scaled-down chunk on a 2-core CPU beside other work: 20.5 and 22.8 s instead of
+29.9 and 31.0 s).  The option is one of XLA's
+CPU options; other backends ignore it.
 """
 
 from __future__ import annotations
 
 import logging
+
+import jax
 
 log = logging.getLogger(__name__)
 
@@ -43,3 +53,14 @@ def unroll_threefry() -> bool:
 
 UNROLLED = unroll_threefry()
 """Whether threefry is lowered unrolled on the CPU in this process."""
+
+
+COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+"""XLA options of cpgjax's programs (:func:`jit`)."""
+
+
+def jit(fun=None, **kw):
+    """``jax.jit`` with :data:`COMPILER_OPTIONS` (also as a decorator factory)."""
+    if fun is None:
+        return lambda f: jit(f, **kw)
+    return jax.jit(fun, compiler_options=COMPILER_OPTIONS, **kw)

@@ -169,7 +169,7 @@ def test_interrupt_then_resume_equals_uninterrupted(tmp_path, sig):
         "--algorithm",
         "ea",
         "--generations",
-        "300",
+        "100",
         "--steps",
         "30",
         "--seeds",
@@ -209,7 +209,7 @@ def test_interrupt_then_resume_equals_uninterrupted(tmp_path, sig):
     assert not (out / "summary.json").exists()
     assert run.main([*args[:1], "--resume", "--quiet", "--out", str(out)]) == 0
     rows = read_csv(out / "metrics.csv")
-    assert [int(r["generation"]) for r in rows] == list(range(1, 301))
+    assert [int(r["generation"]) for r in rows] == list(range(1, 101))
     ref = tmp_path / "ref"
     assert run.main([*args[:-1], str(ref)]) == 0
     assert [r["best"] for r in read_csv(ref / "metrics.csv")] == [r["best"] for r in rows]

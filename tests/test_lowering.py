@@ -35,3 +35,19 @@ def test_random_bits_compile_without_a_loop_and_equal_the_rolled_hash():
     unrolled = jax.jit(threefry_2x32)(jnp.stack([k1, k2]),
                                       jnp.concatenate([x, x ^ jnp.uint32(0xDEADBEEF)]))  # fmt: skip
     np.testing.assert_array_equal(np.concatenate([np.asarray(r) for r in rolled]), unrolled)
+
+
+def test_cpgjax_compiler_options_keep_an_evaluation_bit_for_bit():
+    from cpgjax import evaluate, experiments
+
+    ec = experiments.config("alternating_noisy", "ea", steps=25, backend="mujoco").eval_config
+    theta = jax.random.normal(jax.random.key(3), (4, evaluate.dim(ec)))
+    sets = jnp.array([0, 1, 2, 0])
+
+    def ret(t, k, s):
+        return evaluate.rollout(ec, t, k, s, noise_sigma=jnp.float32(0.05)).ret
+
+    fused = jax.jit(ret)(theta, jax.random.key(1), sets)  # XLA's default emitters
+    ours = lowering.jit(ret)(theta, jax.random.key(1), sets)
+    assert lowering.COMPILER_OPTIONS == {"xla_cpu_use_fusion_emitters": False}
+    np.testing.assert_array_equal(np.asarray(fused), np.asarray(ours))
