@@ -15,7 +15,10 @@ noisy
 PI^BB always uses fixed centres.  500 generations (epochs) of 1000-step episodes.
 All four train Half Cheetah; ``ant_nominal``, ``ant_alternating_noisy``,
 ``walker2d_nominal`` and ``walker2d_alternating_noisy`` are the same tests on the
-paper's future-work bodies (:mod:`cpgjax.morphologies`).
+paper's future-work bodies (:mod:`cpgjax.morphologies`); Walker2d's draw its motor weights
+``N(0, 0.1^2)`` (``Network.weight_std``): from the paper's ``N(-1, 1)`` every walker falls
+within about 10 steps and ends its episode, and training gains nothing (the bodies study
+keeps those runs as ``walker2d_*_paper_init``).
 
 Each :class:`Experiment` is a factory: ``get("nominal").config("ea", steps=100)`` is the
 :class:`~cpgjax.config.TrainConfig` of that test for that strategy.  Where the paper's
@@ -50,6 +53,7 @@ class Experiment:
     generations: int = 500
     steps: int = 1000
     morphology: str = "half_cheetah"  # cpgjax.morphologies
+    network: Network = Network()  # the network's settings where not the paper's
 
     def config(
         self,
@@ -79,7 +83,7 @@ class Experiment:
             noise_sigma=self.noise_sigma if noise_sigma is None else noise_sigma,
             learn_centres=self.ea_learn_centres and entry.learns_centres,
             protocol=protocol or Protocol(),
-            network=network or Network(),
+            network=network or self.network,
             generations=self.generations if generations is None else generations,
             steps=self.steps if steps is None else steps,
             backend=concrete,
@@ -126,6 +130,7 @@ EXPERIMENTS: dict[str, Experiment] = {
                 noise,
                 ea_learn_centres=True,
                 morphology=body,
+                network=Network(weight_std=0.1) if body == "walker2d" else Network(),
             )
             for body in ("ant", "walker2d")
             for name, what, sets, noise in (
@@ -190,6 +195,7 @@ class StudyRun:
     question: str = ""  # what it decides
     cpg_sets: tuple[str, ...] | None = None  # None: the experiment's
     seeds: int | None = None  # None: the study's (a scaled-down call's --seeds overrides it)
+    network: Network | None = None  # None: the experiment's
 
     def members(self, backend: str, *, generations=None, steps=None, engine=None) -> tuple:
         exp = get(self.experiment)
@@ -202,6 +208,7 @@ class StudyRun:
                 generations=generations or self.generations,
                 steps=steps,
                 cpg_sets=self.cpg_sets,
+                network=self.network,
                 backend=backend,
                 engine=engine,
             )
@@ -288,6 +295,11 @@ def studies() -> dict[str, Study]:
         StudyRun(e, e, question=f"{e.split('_')[0]}: the paper's future work")
         for e in ("ant_nominal", "ant_alternating_noisy", "walker2d_nominal",
                   "walker2d_alternating_noisy")
+    ) + tuple(
+        StudyRun(f"{e}_paper_init", e, network=Network(), generations=156,
+                 question="walker2d from the paper's init, weights N(-1, 1): every "
+                 "controller falls within about 10 steps, and training gains nothing")
+        for e in ("walker2d_nominal", "walker2d_alternating_noisy")
     )  # fmt: skip
     return {
         s.name: s

@@ -40,6 +40,15 @@ class Network(Checked):
     )
     init_mean: float = setting(-1.0, "mean of the random init (-1)", low=-100.0, high=100.0)
     init_std: float = setting(1.0, "std of the random init (1)", low=0.0, high=100.0)
+    weight_std: float | None = setting(
+        None,
+        "where set, the motor weights are drawn N(0, weight_std^2) and only the centres "
+        "N(init_mean, init_std^2) (default: both, the paper's); bodies that fall and end "
+        "their episode need small weights to stand (docs/morphologies.md)",
+        low=0.0,
+        high=100.0,
+        added=True,
+    )
     motor: str = setting(
         "sum",
         "how the motor layer sums the kernels: sum, multiply-adds in kernel order (a seed's "
@@ -106,16 +115,19 @@ def centre_bound() -> float:
 def init(
     key: jax.Array, config: RBFNConfig = RBFNConfig(), clamp: bool | jax.Array = True
 ) -> Params:
-    """Random parameters ``N(init_mean, init_std^2)`` (paper IV.B: no warm start).
+    """Random parameters ``N(init_mean, init_std^2)`` (paper IV.B: no warm start); with
+    ``weight_std`` set, the motor weights ``N(0, weight_std^2)`` from the same draw.
 
     ``clamp`` (default, cpgjax) clamps learned centres to the signal's range; ``False``
     leaves them as drawn, as the authors' initial population (only children are clamped);
     a flag (:mod:`cpgjax.traced`) chooses per member.
     """
     kw, kc = jax.random.split(key)
-    weights = config.init_mean + config.init_std * jax.random.normal(
-        kw, (config.n_outputs, config.n_kernels)
-    )
+    z = jax.random.normal(kw, (config.n_outputs, config.n_kernels))
+    if config.weight_std is None:
+        weights = config.init_mean + config.init_std * z
+    else:
+        weights = config.weight_std * z
     centres = None
     if config.learn_centres:
         centres = config.init_mean + config.init_std * jax.random.normal(kc, (config.n_kernels, 2))

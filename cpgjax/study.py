@@ -505,7 +505,8 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
     env steps and projected time per engine (and ``engines``'s) and where its figure comes
     from."""
     per_run, per_engine = projections(planned, rates, engines)
-    echo(f"{'study':11} {'run':28} {'engine':7} {'status':26} {'env steps left':>15} "
+    w = max([28, *(len(p.run.name) for p in planned)])  # the run column
+    echo(f"{'study':11} {'run':{w}} {'engine':7} {'status':26} {'env steps left':>15} "
          f"{'time here':>10}")  # fmt: skip
     steps: dict[str, int] = {}
     for p in planned:
@@ -513,7 +514,7 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
         engine = p.config.backend
         steps[engine] = steps.get(engine, 0) + n
         status = p.status if len(p.status) <= 26 else p.status[:23] + "..."
-        echo(f"{p.study:11} {p.run.name:28} {engine:7} {status:26} {n:15,} "
+        echo(f"{p.study:11} {p.run.name:{w}} {engine:7} {status:26} {n:15,} "
              f"{_hours(per_run[p.key]):>10}")  # fmt: skip
     for p in planned:
         if p.to_train and p.shared:
@@ -522,7 +523,7 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
             echo(f"  {p.study}/{p.run.name}: {trained} (the same computation, trained once)")
     for engine, (seconds, source) in per_engine.items():
         n = steps.get(engine, 0)
-        echo(f"{'all':11} {'':28} {engine:7} {'':26} {n:15,} {_hours(seconds):>10}")
+        echo(f"{'all':11} {'':{w}} {engine:7} {'':26} {n:15,} {_hours(seconds):>10}")
         echo(f"  {engine}: {source}")
     if len(per_engine) > 1:
         echo(f"  both engines at once: about {_hours(max(t for t, _ in per_engine.values()))}")

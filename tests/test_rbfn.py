@@ -30,6 +30,15 @@ def test_param_counts_and_init_distribution():
     assert rbfn.init(jax.random.key(0), rbfn.RBFNConfig(learn_centres=False)).centres is None
 
 
+def test_weight_std_draws_small_weights_from_the_same_draw_and_keeps_the_centres():
+    paper = rbfn.init(jax.random.key(4), rbfn.RBFNConfig())
+    small = rbfn.init(jax.random.key(4), rbfn.RBFNConfig(weight_std=0.1))
+    np.testing.assert_array_equal(np.asarray(small.centres), np.asarray(paper.centres))
+    z = np.asarray(paper.weights) + 1.0  # the paper's weights: -1 + 1 * z
+    np.testing.assert_allclose(np.asarray(small.weights), 0.1 * z, rtol=1e-6, atol=1e-6)
+    assert rbfn.RBFNConfig().weight_std is None  # the paper's init by default
+
+
 def test_hand_worked_kernel_and_action():
     cfg = rbfn.RBFNConfig(n_kernels=1, n_outputs=2, delayed_outputs=(1,))
     p = rbfn.Params(weights=jnp.array([[2.0], [-0.5]]), centres=jnp.array([[0.1, 0.2]]))
