@@ -20,11 +20,12 @@ machine arithmetic for these programs (every study's scaled-down members bit for
 ``benchmarks/compile_time.py``), in about 30 % less of XLA's compile time (the noise
 study's scaled-down chunk on a 2-core CPU beside other work: 20.5 and 22.8 s instead of
 29.9 and 31.0 s).  The option is one of XLA's
-CPU options; other backends ignore it.
+CPU options; on a GPU the programs compile as JAX's own.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 
 import jax
@@ -56,11 +57,34 @@ UNROLLED = unroll_threefry()
 
 
 COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
-"""XLA options of cpgjax's programs (:func:`jit`)."""
+"""XLA options of cpgjax's programs on the CPU (:func:`jit`)."""
+
+
+class _Jit:
+    """``jax.jit(fun, **kw)``, made at its first use, with :data:`COMPILER_OPTIONS` where
+    JAX's default backend is the CPU (a GPU's programs compile as JAX's own): deciding at
+    first use keeps importing cpgjax from starting a backend."""
+
+    def __init__(self, fun, kw):
+        self._fun, self._kw, self._jitted = fun, kw, None
+        functools.update_wrapper(self, fun)
+
+    def _made(self):
+        if self._jitted is None:
+            cpu = jax.default_backend() == "cpu"
+            self._jitted = jax.jit(self._fun, compiler_options=COMPILER_OPTIONS if cpu else None,
+                                   **self._kw)  # fmt: skip
+        return self._jitted
+
+    def __call__(self, *args, **kwargs):
+        return self._made()(*args, **kwargs)
+
+    def __getattr__(self, name):  # lower, eval_shape, clear_cache, ...
+        return getattr(self._made(), name)
 
 
 def jit(fun=None, **kw):
-    """``jax.jit`` with :data:`COMPILER_OPTIONS` (also as a decorator factory)."""
+    """``jax.jit`` of cpgjax's programs (:class:`_Jit`; also as a decorator factory)."""
     if fun is None:
         return lambda f: jit(f, **kw)
-    return jax.jit(fun, compiler_options=COMPILER_OPTIONS, **kw)
+    return _Jit(fun, kw)
