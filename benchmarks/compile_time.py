@@ -10,7 +10,7 @@ compile is most of a scaled-down call.  Rows, each a fresh process (nothing cach
 - ``rolled threefry``: JAX's own CPU lowering of the hash (a loop per random call site);
 - ``both``: members apart and rolled threefry (how cpgjax compiled before either);
 - ``fusion emitters``: as shipped but with XLA's default CPU emitters
-  (:data:`cpgjax.lowering.COMPILER_OPTIONS` left out).
+  (:data:`cpgjax.lowering.LOOP_EMITTERS` left out of ``XLA_FLAGS``).
 
 Each row times the initial populations' program and the first chunk's (lowering and XLA's
 compile apart) and checks that every member's states and metrics after ``--generations``
@@ -24,6 +24,7 @@ from __future__ import annotations
 import argparse
 import hashlib
 import json
+import os
 import subprocess
 import sys
 import time
@@ -43,10 +44,6 @@ def _row(study: str, row: str, generations: int, steps: int) -> dict:
         from jax.interpreters import mlir
 
         mlir.register_lowering(threefry2x32_p, impl._threefry2x32_cpu_lowering_rule, platform="cpu")
-    if row == "fusion emitters":
-        from cpgjax import lowering
-
-        lowering.COMPILER_OPTIONS.clear()  # read when the trainer's programs are jitted
     if row in ("members apart", "both"):
         trainer.structure = trainer.essence  # each distinct member its own structure
     runs = experiments.study(study).runs
@@ -92,7 +89,11 @@ def main() -> None:
     for row in ROWS:
         cmd = [sys.executable, __file__, args.study, "--row", row,
                "--generations", str(args.generations), "--steps", str(args.steps)]  # fmt: skip
-        r = json.loads(subprocess.run(cmd, check=True, capture_output=True, text=True).stdout)
+        env = dict(os.environ)
+        if row == "fusion emitters":  # names the option, so cpgjax.lowering adds nothing
+            env["XLA_FLAGS"] = f"{env.get('XLA_FLAGS', '')} --xla_cpu_use_fusion_emitters=true"
+        out = subprocess.run(cmd, check=True, capture_output=True, text=True, env=env).stdout
+        r = json.loads(out)
         first = first or r["digest"]
         total = sum(v for k, v in r.items() if k.endswith(" s"))
         print(f"| {row} | {r['members']} ({r['distinct']}, {r['traced']}) "

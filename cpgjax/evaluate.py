@@ -21,6 +21,7 @@ from an ``Ask``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import logging
 import threading
 from typing import NamedTuple
@@ -29,7 +30,8 @@ import jax
 import jax.numpy as jnp
 from jax.flatten_util import ravel_pytree
 
-from cpgjax import cpg, lowering, physics, rbfn, traced  # lowering: threefry unrolled first
+import cpgjax.lowering  # noqa: F401  (threefry unrolled, XLA_FLAGS set, before any program)
+from cpgjax import cpg, physics, rbfn, traced
 from cpgjax.fields import Checked, setting
 from cpgjax.morphologies import HALF_CHEETAH
 
@@ -252,7 +254,7 @@ def rollout(
     return simulate(config, episodes(config, theta, key, set_index, fresh, history, noise_sigma))
 
 
-@lowering.jit(static_argnums=0)
+@functools.partial(jax.jit, static_argnums=0)
 def _assessed(config: EvalConfig, theta, key, set_index, noise_sigma) -> Outcome:
     """:func:`assess`'s batch, compiled once per configuration and shape (sigma an input)."""
     return rollout(config, theta, key, set_index, noise_sigma=noise_sigma)

@@ -14,21 +14,22 @@ Importing this module (as :mod:`cpgjax.evaluate` does, so every training and eva
 program) applies it once for the process: it changes no program's results, only how long
 XLA takes to compile it, for any JAX code in the process.
 
-:func:`jit` compiles cpgjax's own programs (training, evaluation) with XLA's CPU loop
-emitters instead of its newer fusion emitters (``xla_cpu_use_fusion_emitters``): the same
-machine arithmetic for these programs (every study's scaled-down members bit for bit,
-``benchmarks/compile_time.py``), in about 30 % less of XLA's compile time (the noise
-study's scaled-down chunk on a 2-core CPU beside other work: 20.5 and 22.8 s instead of
-29.9 and 31.0 s).  The option is one of XLA's
-CPU options; on a GPU the programs compile as JAX's own.
+:func:`loop_emitters` has XLA compile every CPU program of the process with its loop
+emitters instead of its newer fusion emitters (``--xla_cpu_use_fusion_emitters=false`` in
+``XLA_FLAGS``, unless that names the option already; with the tested jaxlib only): the
+same machine arithmetic for these programs (every study's scaled-down members bit for bit,
+``benchmarks/compile_time.py``; the committed fixtures resume to their exact rows), in
+about 30 % less of XLA's compile time (the noise study's scaled-down chunk on a 2-core CPU
+beside other work: 20.5 and 22.8 s instead of 29.9 and 31.0 s).  XLA reads the flag when
+JAX starts its CPU backend, so it holds where cpgjax is imported before JAX has computed
+anything (what the programs do); otherwise XLA's default stays (the same numbers, a slower
+compile).  GPUs ignore it.
 """
 
 from __future__ import annotations
 
-import functools
 import logging
-
-import jax
+import os
 
 log = logging.getLogger(__name__)
 
@@ -56,35 +57,29 @@ UNROLLED = unroll_threefry()
 """Whether threefry is lowered unrolled on the CPU in this process."""
 
 
-COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
-"""XLA options of cpgjax's programs on the CPU (:func:`jit`)."""
+LOOP_EMITTERS = "--xla_cpu_use_fusion_emitters=false"
 
 
-class _Jit:
-    """``jax.jit(fun, **kw)``, made at its first use, with :data:`COMPILER_OPTIONS` where
-    JAX's default backend is the CPU (a GPU's programs compile as JAX's own): deciding at
-    first use keeps importing cpgjax from starting a backend."""
+def loop_emitters() -> bool:
+    """Add :data:`LOOP_EMITTERS` to ``XLA_FLAGS`` (not where it names the option already),
+    with the tested jaxlib only: XLA aborts the process on a flag it does not know, and
+    another version may not have this one.  Returns whether XLA will read it (the tested
+    jaxlib, JAX's backends not started yet)."""
+    from jax._src import xla_bridge
 
-    def __init__(self, fun, kw):
-        self._fun, self._kw, self._jitted = fun, kw, None
-        functools.update_wrapper(self, fun)
+    from cpgjax import versions
 
-    def _made(self):
-        if self._jitted is None:
-            cpu = jax.default_backend() == "cpu"
-            self._jitted = jax.jit(self._fun, compiler_options=COMPILER_OPTIONS if cpu else None,
-                                   **self._kw)  # fmt: skip
-        return self._jitted
-
-    def __call__(self, *args, **kwargs):
-        return self._made()(*args, **kwargs)
-
-    def __getattr__(self, name):  # lower, eval_shape, clear_cache, ...
-        return getattr(self._made(), name)
+    if versions.installed("jaxlib") != versions.tested().get("jaxlib"):
+        log.debug("XLA's fusion emitters kept: jaxlib is not the tested version")
+        return False
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_cpu_use_fusion_emitters" not in flags:
+        os.environ["XLA_FLAGS"] = f"{flags} {LOOP_EMITTERS}".strip()
+    started = bool(getattr(xla_bridge, "_backends", None))
+    if started:
+        log.debug("JAX's backends had started: XLA_FLAGS read before cpgjax was imported")
+    return not started
 
 
-def jit(fun=None, **kw):
-    """``jax.jit`` of cpgjax's programs (:class:`_Jit`; also as a decorator factory)."""
-    if fun is None:
-        return lambda f: jit(f, **kw)
-    return _Jit(fun, kw)
+LOOP = loop_emitters()
+"""Whether this process's CPU programs compile with XLA's loop emitters."""

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cpgjax import evaluate, lowering, traced
+from cpgjax import evaluate, traced
 from cpgjax.algorithms import Algorithm, Metrics, registry
 from cpgjax.config import EVALUATION_SWITCHES, SEED_LIMIT, Protocol, TrainConfig
 from cpgjax.fields import ConfigError, check_range
@@ -364,13 +364,13 @@ def _jitted(init_one, chunk_one, best_one):
     """Seed-vmapped, jitted ``init_keys``, ``init``, ``run_chunk``, ``best`` of per-seed
     functions."""
 
-    init_keys = lowering.jit(jax.vmap(init_one))
+    init_keys = jax.jit(jax.vmap(init_one))
 
     def init(seeds):
         return init_keys(seed_keys(seeds))
 
-    run_chunk = lowering.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
-    return init_keys, init, run_chunk, lowering.jit(jax.vmap(best_one))
+    run_chunk = jax.jit(jax.vmap(chunk_one, in_axes=(0, None)), static_argnums=1)
+    return init_keys, init, run_chunk, jax.jit(jax.vmap(best_one))
 
 
 def _whole_run(init, run_chunk, generations: int | None):

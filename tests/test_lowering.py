@@ -37,9 +37,12 @@ def test_random_bits_compile_without_a_loop_and_equal_the_rolled_hash():
     np.testing.assert_array_equal(np.concatenate([np.asarray(r) for r in rolled]), unrolled)
 
 
-def test_cpgjax_compiler_options_keep_an_evaluation_bit_for_bit():
+def test_loop_emitters_keep_an_evaluation_bit_for_bit():
+    import os
+
     from cpgjax import evaluate, experiments
 
+    assert lowering.LOOP and lowering.LOOP_EMITTERS in os.environ["XLA_FLAGS"]
     ec = experiments.config("alternating_noisy", "ea", steps=25, backend="mujoco").eval_config
     theta = jax.random.normal(jax.random.key(3), (4, evaluate.dim(ec)))
     sets = jnp.array([0, 1, 2, 0])
@@ -47,7 +50,7 @@ def test_cpgjax_compiler_options_keep_an_evaluation_bit_for_bit():
     def ret(t, k, s):
         return evaluate.rollout(ec, t, k, s, noise_sigma=jnp.float32(0.05)).ret
 
-    fused = jax.jit(ret)(theta, jax.random.key(1), sets)  # XLA's default emitters
-    ours = lowering.jit(ret)(theta, jax.random.key(1), sets)
-    assert lowering.COMPILER_OPTIONS == {"xla_cpu_use_fusion_emitters": False}
-    np.testing.assert_array_equal(np.asarray(fused), np.asarray(ours))
+    fusion = {"xla_cpu_use_fusion_emitters": True}  # XLA's default, for this program only
+    theirs = jax.jit(ret, compiler_options=fusion)(theta, jax.random.key(1), sets)
+    ours = jax.jit(ret)(theta, jax.random.key(1), sets)
+    np.testing.assert_array_equal(np.asarray(theirs), np.asarray(ours))
