@@ -2,6 +2,7 @@
 
 import csv
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -134,6 +135,18 @@ def test_the_campaign_trains_identical_runs_once(tmp_path, capsys):
     planned[1].status = "finished"
     study.share_identical(planned)
     assert planned[0].status == f"same as {planned[1].folder}"
+
+
+def test_walker2d_trains_small_weights_and_keeps_its_paper_init_runs(capsys):
+    # the committed paper-init runs still match their study run (fingerprint and all)
+    runs = {r.name: r for r in experiments.study("bodies").runs}
+    assert runs["walker2d_nominal"].members("mujoco")[0].network.weight_std == 0.1
+    assert runs["walker2d_nominal_paper_init"].members("mujoco")[0].network.weight_std is None
+    results = Path(__file__).resolve().parents[1] / "results"
+    assert study.main(["bodies", "--list", "--backend", "mujoco", "--out", str(results),
+                       "--only", "walker2d_nominal_paper_init"]) == 0  # fmt: skip
+    (line,) = [x for x in capsys.readouterr().out.splitlines() if "paper_init" in x]
+    assert line.split()[3] == "finished", line  # 156 generations, as the study says
 
 
 @pytest.mark.parametrize("name", ["paper", "noise", "readings", "strategies", "bodies"])
