@@ -19,8 +19,9 @@ emitters instead of its newer fusion emitters (``--xla_cpu_use_fusion_emitters=f
 ``XLA_FLAGS``, unless that names the option already; with the tested jaxlib only): the
 same machine arithmetic for these programs (every study's scaled-down members bit for bit,
 ``benchmarks/compile_time.py``; the committed fixtures resume to their exact rows), in
-about 30 % less of XLA's compile time (the noise study's scaled-down chunk on a 2-core CPU
-beside other work: 20.5 and 22.8 s instead of 29.9 and 31.0 s).  XLA reads the flag when
+17-30 % less of XLA's compile time (the noise study's scaled-down program on a 2-core CPU
+beside other work: 38.9 s instead of 46.9 s; its chunk in two other pairs of runs 20.5 and
+22.8 s instead of 29.9 and 31.0 s).  XLA reads the flag when
 JAX starts its CPU backend, so it holds where cpgjax is imported before JAX has computed
 anything (what the programs do); otherwise XLA's default stays (the same numbers, a slower
 compile).  GPUs ignore it.
