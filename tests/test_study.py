@@ -142,6 +142,10 @@ def test_walker2d_trains_small_weights_and_keeps_its_paper_init_runs(capsys):
     runs = {r.name: r for r in experiments.study("bodies").runs}
     assert runs["walker2d_nominal"].members("mujoco")[0].network.weight_std == 0.1
     assert runs["walker2d_nominal_paper_init"].members("mujoco")[0].network.weight_std is None
+    from cpgjax import cli  # the command line keeps the experiment's network under its flags
+
+    assert {m.network.weight_std for m in cli.build("walker2d_nominal", None, {}, None).members
+            } == {0.1}  # fmt: skip
     results = Path(__file__).resolve().parents[1] / "results"
     assert study.main(["bodies", "--list", "--backend", "mujoco", "--out", str(results),
                        "--only", "walker2d_nominal_paper_init"]) == 0  # fmt: skip
