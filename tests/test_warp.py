@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from cpgjax import cpg, experiments, physics, rbfn, trainer
+from cpgjax import cpg, experiments, morphologies, physics, rbfn, trainer
 from cpgjax import halfcheetah as hc
 from cpgjax.config import Execution
 
@@ -52,6 +52,32 @@ def test_warp_matches_the_c_engine_over_100_steps():
     det = physics.EngineOptions(warp=physics.WarpOptions(deterministic="all"))
     f = jax.jit(lambda *x: hc.episode_return(*x, backend="warp", options=det))
     np.testing.assert_array_equal(w, np.asarray(f(acts, qp, qv)))
+
+
+@pytest.mark.parametrize("body", ["half_cheetah", "walker2d"])
+def test_every_graph_setting_computes_the_same_numbers_on_a_cpu(body):
+    # step and episode replay a recorded launch stream (Warp's CPU graphs); none launches
+    # each kernel from Python.  Walker2d: per-step terms and episodes that end early
+    morph = morphologies.get(body)
+    acts, _, _ = controllers(4, 25, init_mean=0.0)
+    acts = np.resize(np.asarray(acts), (4, 25, morph.sizes[2])).astype(np.float32)
+    qp, qv = jax.vmap(lambda k: physics.reset_state(k, morph))(
+        jax.random.split(jax.random.key(5), 4)
+    )
+    out = {}
+    for graph in physics.WARP_GRAPHS:
+        opts = physics.EngineOptions(warp=physics.WarpOptions(graph=graph))
+        f = jax.jit(
+            lambda *x, o=opts: physics.episode_outcome(*x, morph=morph, backend="warp", options=o)
+        )
+        ret, terms = f(acts, qp, qv)
+        out[graph] = np.asarray(ret), np.asarray(terms.steps)
+    for graph in ("episode", "none"):
+        np.testing.assert_array_equal(out[graph][0], out["step"][0])
+        np.testing.assert_array_equal(out[graph][1], out["step"][1])
+    assert np.all(np.isfinite(out["step"][0]))
+    if morph.terminate_when_unhealthy:
+        assert np.any(out["step"][1] < 25)
 
 
 def test_determinism_is_part_of_a_warp_runs_fingerprint_only():

@@ -78,13 +78,13 @@ class MJXOptions(Checked):
 
 @dataclasses.dataclass(frozen=True)
 class WarpOptions(Checked):
-    """How ``warp`` launches the episodes on a CUDA device, and whether it runs them
-    deterministically (neither changes the numbers on a CPU)."""
+    """How ``warp`` launches the episodes (captured graphs, on a GPU and on a CPU), and
+    whether it runs them deterministically (no change to the numbers on a CPU)."""
 
     graph: str = setting(
         "step",
-        "warp only: one CUDA graph per env step (step) or per episode (episode), or none; "
-        "results are the same",
+        "warp only: one captured graph per env step (step) or per episode (episode), or none "
+        "(each kernel launched from Python); results are the same",
         choices=WARP_GRAPHS,
         numbers=False,
     )

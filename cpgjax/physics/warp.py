@@ -10,14 +10,15 @@ batch size, episode length and device):
 1. the inputs are copied into its staging buffers and each world is reset to its
    ``(qpos0, qvel0)`` (time, warm start, activations and controls zeroed);
 2. each environment step sets ``ctrl`` from the staged actions and runs ``frame_skip``
-   MJWarp steps; on a CUDA device this environment step is one captured CUDA graph
-   (``graph="step"``, launched T times), or the whole episode is one graph with a
-   device-side loop (``graph="episode"``, a conditional graph node);
+   MJWarp steps; this environment step is one captured graph (``graph="step"``,
+   launched T times), or the whole episode is one graph with a device-side loop
+   (``graph="episode"``, a conditional graph node): a CUDA graph on a GPU, Warp's
+   recorded launch stream replayed in C++ on a CPU (same kernels, same numbers; without
+   it each of the ~400 kernel launches of a step costs Python time: ``graph="none"``);
 3. a final kernel writes x, or NaN for a world whose state is not finite or whose
    contact or constraint buffers overflowed.
 
-On a CPU the same kernels run without graphs (slowly: CI tests this path).  Warp
-computes in float32.  Contact and constraint buffers are sized from the model
+Warp computes in float32.  Contact and constraint buffers are sized from the model
 (:func:`buffer_sizes`); an overflow, which MJWarp records per world, turns that
 episode into NaN and logs a warning once, so the physics never silently differs from
 the C engine's.  Under ``vmap`` (over seeds, say) the call receives the whole batch,
@@ -309,7 +310,7 @@ class Episodes:
     def __init__(self, morph: Morphology, nworld: int, steps: int, device, graph: str,
                  deterministic: str = "none"):  # fmt: skip
         self.morph, self.nworld, self.steps, self.device = morph, nworld, steps, device
-        self.graph_kind = graph if device.is_cuda else "none"
+        self.graph_kind = graph
         m = morph.model()
         ncon, njmax = buffer_sizes(m)
         with wp.ScopedDevice(device), contextlib.redirect_stdout(io.StringIO()):
@@ -334,7 +335,7 @@ class Episodes:
                 self.sums = wp.zeros((nworld, 3), dtype=wp.float32)
                 self.xk = wp.zeros(nworld, dtype=wp.float32)
         self.bad_mask = _bad_overflow_mask()
-        self.graph = None  # the captured graph, on a CUDA device
+        self.graph = None  # the captured graph (CUDA on a GPU, Warp's replay on a CPU)
 
     def _reset(self):
         d = self.data
@@ -426,7 +427,8 @@ class Episodes:
         """Warm the kernels up (module loads are not allowed in a capture), then capture."""
         self._reset()
         self._env_step()
-        wp.synchronize_stream(stream)
+        if stream is not None:
+            wp.synchronize_stream(stream)
         with wp.ScopedCapture(device=self.device, stream=stream) as cap:
             if self.graph_kind == "episode":
                 self._reset()
@@ -448,7 +450,7 @@ class Episodes:
         if self.graph_kind == "none":
             self._episode()
         else:
-            stream = wp.get_stream(self.device)
+            stream = wp.get_stream(self.device) if self.device.is_cuda else None  # CPU: none
             if self.graph is None:
                 self._capture(stream)
             if self.graph_kind == "episode":
