@@ -27,12 +27,15 @@ RUN = textwrap.dedent(
     if args.get("coordinator"):
         distributed.initialize(args["coordinator"], args["n"], args["pid"])
     out = {}
-    for alg in args["algorithms"]:
-        cfg = experiments.config("alternating_noisy", alg, generations=2, steps=args["steps"],
-                                 backend=args["backend"])
-        r = runner.run(cfg, [0, 1, 2, 3], __import__("pathlib").Path(args["dir"]) / alg,
-                       execution=Execution(devices=args["devices"], chunk=1))
-        out[alg] = {"best": r.best.tolist(), "params": r.best_params.tolist()}
+    for devices in args["devices"]:  # several: one process, one trace of the programs
+        for alg in args["algorithms"]:
+            cfg = experiments.config("alternating_noisy", alg, generations=2,
+                                     steps=args["steps"], backend=args["backend"])
+            path = __import__("pathlib").Path(args["dir"]) / f"{alg}-{devices}"
+            r = runner.run(cfg, [0, 1, 2, 3], path,
+                           execution=Execution(devices=devices, chunk=1))
+            out.setdefault(str(devices), {})[alg] = {
+                "best": r.best.tolist(), "params": r.best_params.tolist()}
     if distributed.is_main():
         print("RESULT" + json.dumps(out))
     """
@@ -40,6 +43,7 @@ RUN = textwrap.dedent(
 
 
 def _run(tmp_path, name, devices, backend="mujoco", algorithms=("ea", "pibb"), steps=30, **mh):
+    devices = list(devices) if isinstance(devices, tuple) else [devices]
     args = {"dir": str(tmp_path / name), "devices": devices, "backend": backend, **mh}
     args = json.dumps(dict(args, algorithms=list(algorithms), steps=steps))
     return subprocess.Popen(
@@ -71,10 +75,8 @@ def _close(a, b):
 @pytest.mark.slow
 def test_sharded_over_four_devices_equals_one_device(tmp_path):
     # sharding is for backends that run inside XLA (mjx); the callback backends refuse it
-    kw = dict(backend="mjx", algorithms=("pibb",), steps=10)
-    one = _result(_run(tmp_path, "one", 1, **kw))
-    four = _result(_run(tmp_path, "four", 4, **kw))
-    _close(one, four)
+    both = _result(_run(tmp_path, "both", (1, 4), backend="mjx", algorithms=("pibb",), steps=10))
+    _close(both["1"], both["4"])
 
 
 def test_callback_backends_refuse_sharding(tmp_path):
@@ -94,13 +96,13 @@ def _free_port():
 
 @pytest.mark.slow
 def test_two_processes_on_localhost_equal_one(tmp_path):
-    single = _result(_run(tmp_path, "single", 1))
+    single = _result(_run(tmp_path, "single", 1))["1"]
     addr = f"127.0.0.1:{_free_port()}"
     procs = [_run(tmp_path, "multi", 1, coordinator=addr, n=2, pid=i) for i in range(2)]
-    multi = _result(procs[0])
+    multi = _result(procs[0])["1"]
     out, err = procs[1].communicate(timeout=600)
     assert procs[1].returncode == 0, err[-3000:]
     assert "RESULT" not in out  # only process 0 reports
     _close(single, multi)
     # process 0 wrote the checkpoint holding every seed
-    assert (tmp_path / "multi" / "ea").exists()
+    assert (tmp_path / "multi" / "ea-1").exists()
