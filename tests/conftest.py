@@ -13,24 +13,6 @@ os.environ["XDG_CACHE_HOME"] = os.path.join(
 import numpy as np  # noqa: E402
 import pytest  # noqa: E402
 
-# The files in the order pytest-xdist hands them to its workers (a file per worker,
-# ``--dist loadfile``; pyproject keeps this order with ``--no-loadscope-reorder``): the
-# longest first, so that the two workers of a 2-core host end together instead of one
-# waiting on the other's last long file.  Seconds: one worker's share on CPU-2
-# (2026-12-18); an unlisted file goes after these.  Only the order changes, not the tests.
-LONGEST_FIRST = {
-    "test_trainer.py": 226, "test_cli.py": 134, "test_reliability.py": 129,
-    "test_distributed.py": 113, "test_halfcheetah.py": 86, "test_warp.py": 84,
-    "test_morphologies.py": 83, "test_study.py": 76, "test_protocol_switches.py": 71,
-    "test_strategies.py": 71, "test_config.py": 56, "test_bodies.py": 45,
-    "test_replay.py": 39, "test_width.py": 30, "test_notebook.py": 28,
-    "test_algorithms.py": 22, "test_report.py": 18, "test_progress.py": 16,
-}  # fmt: skip
-
-
-def pytest_collection_modifyitems(items):
-    items.sort(key=lambda item: -LONGEST_FIRST.get(item.path.name, 0))  # stable in a file
-
 
 @pytest.fixture
 def resumes_exactly(tmp_path):
