@@ -179,6 +179,7 @@ def engines() -> dict:
         "raw mjwarp, no early exit": ("warp", functools.partial(raw_mjwarp, conditional=False)),
         "warp": ("warp", jitted("warp", opts(warp=dict(graph="step")))),
         "warp, episode graph": ("warp", jitted("warp", opts(warp=dict(graph="episode")))),
+        "warp, no graph": ("warp", jitted("warp", opts(warp=dict(graph="none")))),
         "warp, deterministic contacts": (
             "warp",
             jitted("warp", opts(warp=dict(deterministic="contacts"))),
