@@ -21,13 +21,13 @@ def cfg(alg="ea", exp="alternating_noisy", gens=6, **kw):
 def test_same_seed_bit_identical_and_chunking_invisible(alg):
     tr = trainer.make_train(cfg(alg))
     s1, m1 = tr.train([3, 4])
-    s2, m2 = tr.run_chunk(tr.run_chunk(tr.init([3, 4]), 2)[0], 4)
+    s2, m2 = tr.run_chunk(tr.run_chunk(tr.init([3, 4]), 3)[0], 3)  # one more program, not two
     trainer.forget()  # built and compiled anew
     tr_again = trainer.make_train(cfg(alg))
     assert tr_again is not tr
     s3, m3 = tr_again.train([3, 4])
     np.testing.assert_array_equal(np.asarray(m1.best), np.asarray(m3.best))
-    np.testing.assert_array_equal(np.asarray(m1.best)[:, 2:], np.asarray(m2.best))
+    np.testing.assert_array_equal(np.asarray(m1.best)[:, 3:], np.asarray(m2.best))
     np.testing.assert_array_equal(np.asarray(tr.best(s1)), np.asarray(tr.best(s2)))
     np.testing.assert_array_equal(np.asarray(tr.best(s1)), np.asarray(tr_again.best(s3)))
 
