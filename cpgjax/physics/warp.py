@@ -444,6 +444,12 @@ class Episodes:
         Writes x (at the last counted step), ``sums [N, 3]`` (steps, healthy steps, contact
         term; zeros for a morphology without per-step terms) and the overflow flags.
         """
+        # a CPU capture records every launch of the process, not of one stream: one
+        # simulation at a time there (Warp runs a CPU kernel on one thread anyway)
+        with contextlib.nullcontext() if self.device.is_cuda else _CPU_ONE_AT_A_TIME:
+            self._run(actions, qpos0, qvel0, x, sums, flags)
+
+    def _run(self, actions, qpos0, qvel0, x, sums, flags):
         wp.copy(self.actions, actions)
         wp.copy(self.qpos0, qpos0)
         wp.copy(self.qvel0, qvel0)
@@ -470,6 +476,7 @@ class Episodes:
 
 _EPISODES: dict[tuple, Episodes] = {}
 _LOCK = threading.Lock()
+_CPU_ONE_AT_A_TIME = threading.Lock()
 CACHE_SIZE = 8
 """Batch shapes whose MJWarp data stay allocated (a training run uses two or three)."""
 
