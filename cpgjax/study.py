@@ -584,7 +584,8 @@ def _main(args: argparse.Namespace) -> int:
         cpu_plan = plan_all("mujoco", "--engines: the host's cores", False)
         gpu_plan = plan_all(*physics.resolve(gpu), True)
         rates = c_rates(cpu_plan, threads=_split_threads()[1])
-        planned = choose_engines(gpu_plan, cpu_plan, gpu, rates)
+        # members are shared within one engine's program: counted again on the chosen runs
+        planned = share_members(choose_engines(gpu_plan, cpu_plan, gpu, rates))
     else:
         backend, reason = physics.resolve(args.backend)
         planned = plan_all(backend, reason, args.backend == "auto")

@@ -195,6 +195,22 @@ def test_split_list_pins_started_runs_and_probes_the_c_engine(tmp_path, capsys):
     assert "allowed: one GPU engine and the C engine" in capsys.readouterr().err
 
 
+def test_a_split_plan_shares_members_only_on_one_engine(tmp_path, capsys, monkeypatch):
+    # the authors' code on the host's cores, its one-switch runs on the GPU: their PI^BB is
+    # trained once among them on the GPU, not "with noise/authors_code" on the other engine
+    monkeypatch.setattr(costs, "split", lambda jobs, gpu, rate: {
+        j.key: "mujoco" if j.key == ("noise", "authors_code") else gpu for j in jobs})  # fmt: skip
+    argv = ["noise", "--list", "--engines", "warp,mujoco", "--out", str(tmp_path), "--seeds",
+            "1", "--generations", "2", "--steps", "5"]  # fmt: skip
+    assert study.main(argv) == 0
+    out = capsys.readouterr().out
+    engine = {tuple(line.split()[:2]): line.split()[2] for line in out.splitlines() if line}
+    assert engine[("noise", "authors_code")] == "mujoco"
+    assert engine[("noise", "authors_but_selection")] == "warp"
+    assert "pibb with noise/authors_code" not in out
+    assert "  noise/authors_but_selection: pibb with noise/authors_but_cpg_assignment" in out
+
+
 def test_a_member_another_new_run_trains_is_counted_once(tmp_path):
     # PI^BB reads none of the EA's own switches: in the noise study it is the authors'
     # code's PI^BB in every run that reverts one of them, trained once in their program
