@@ -59,8 +59,8 @@ def test_every_graph_setting_computes_the_same_numbers_on_a_cpu(body):
     # step and episode replay a recorded launch stream (Warp's CPU graphs); none launches
     # each kernel from Python.  Walker2d: per-step terms and episodes that end early
     morph = morphologies.get(body)
-    acts, _, _ = controllers(4, 25, init_mean=0.0)
-    acts = np.resize(np.asarray(acts), (4, 25, morph.sizes[2])).astype(np.float32)
+    acts, _, _ = controllers(4, 25, init_mean=0.0)  # six outputs: both bodies have six motors
+    assert acts.shape[-1] == morph.sizes[2]
     qp, qv = jax.vmap(lambda k: physics.reset_state(k, morph))(
         jax.random.split(jax.random.key(5), 4)
     )
