@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from cpgjax import experiments, morphologies, physics, trainer
+from cpgjax.physics import mujoco_c
 
 T = 60
 
@@ -69,6 +70,36 @@ def test_c_engine_equals_gymnasium(reference):
         assert np.all(gym_steps == T)
     if morph.contact_cost_weight:  # the contact term is really exercised
         assert float(np.max(terms.contact)) > 0
+
+
+def test_c_engine_stops_an_ended_episode_after_computing_it_exactly():
+    # Walker2d's episodes are rolled out STRIDE env steps at a time until they end; every
+    # step up to there equals one uninterrupted rollout, bit for bit
+    morph, t = morphologies.WALKER2D, 2 * mujoco_c.STRIDE + 30
+    sim, fs = mujoco_c.Simulator(morph, nthread=2), morph.frame_skip
+    m = sim.model
+    rng = np.random.default_rng(1)
+    acts = rng.uniform(-1, 1, (6, t, m.nu)) * np.array([1, 0.5, 0.3, 0.2, 0, 0])[:, None, None]
+    qv = rng.normal(0, 0.005, (6, m.nv))
+    qv[5, 0] = 1e11  # MuJoCo resets it at once; the rollout repeats that state to its end
+    init = sim.initial_states(np.tile(m.qpos0, (6, 1)), qv)
+    ctrl = np.repeat(acts, fs, axis=1)
+    whole = np.empty((6, t * fs, sim.nstate))
+    sim.pool.rollout(m, sim.datas, init, ctrl, state=whole)
+    until = np.full_like(whole, np.nan)
+    with sim._lock:
+        sim._until_ended(ctrl, init, until)
+    terms = sim._chunk_terms(acts, init, whole)
+    np.testing.assert_array_equal(sim._chunk_terms(acts, init, until), terms)
+    steps = terms[2].astype(int)
+    ended = steps[:5]  # in the first call, in a later one, never
+    assert min(ended) < mujoco_c.STRIDE and any((mujoco_c.STRIDE < ended) & (ended < t))
+    assert steps[4] == t, steps
+    assert np.isnan(terms[0, 5])
+    calls = np.minimum(-(-steps // mujoco_c.STRIDE) * mujoco_c.STRIDE, t)
+    for i, k in enumerate(calls):
+        np.testing.assert_array_equal(until[i, : k * fs], whole[i, : k * fs])
+        assert np.all(np.isnan(until[i, k * fs :]))  # not simulated past the call it ended in
 
 
 @pytest.mark.parametrize("backend", ["mjx", "warp"])

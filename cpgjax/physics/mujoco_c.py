@@ -7,10 +7,16 @@ the whole batch at once and one rollout call simulates every seed's population.
 
 MuJoCo resets a simulation whose accelerations blow up; the reset shows as a final time
 that is not ``T * frame_skip * timestep``, and such an episode returns NaN.
+
+A body whose episode ends when it turns unhealthy (Walker2d, Ant) is simulated only until
+then: each episode is rolled out in calls of ``STRIDE`` env steps, each continuing from the
+exact state and solver warm start the one before left, and stops after the call in which
+it ended.  The steps computed are those of one uninterrupted rollout, bit for bit.
 """
 
 from __future__ import annotations
 
+import concurrent.futures
 import os
 import threading
 
@@ -27,6 +33,8 @@ CHUNK = 512
 """Rollouts per call of the C engine at most (bounds the per-step state buffer it fills)."""
 STATE_BUDGET = 2**26
 """Float64 entries of that buffer at most (512 MiB)."""
+STRIDE = 50
+"""Env steps per call when an episode can end early (at most ``STRIDE - 1`` simulated after it ended)."""
 
 
 def num_threads() -> int:
@@ -61,6 +69,8 @@ class Simulator:
         self.template = template
         self._buf: np.ndarray | None = None
         self._lock = threading.Lock()
+        self._workers: concurrent.futures.ThreadPoolExecutor | None = None
+        self._local = threading.local()  # a worker's own MjData and calling-thread rollout
 
     def initial_states(self, qpos0: np.ndarray, qvel0: np.ndarray) -> np.ndarray:
         """Full-physics state rows (time 0) for the given positions and velocities."""
@@ -88,10 +98,55 @@ class Simulator:
                 ctrl = np.repeat(np.nan_to_num(actions[lo:hi]), fs, axis=1)
                 init = self.initial_states(qpos0[lo:hi], qvel0[lo:hi])
                 state = self._state_buffer(hi - lo, t * fs)
-                self.pool.rollout(m, self.datas, init, ctrl, state=state)
+                if self.morph.terminate_when_unhealthy:
+                    self._until_ended(ctrl, init, state)
+                else:
+                    self.pool.rollout(m, self.datas, init, ctrl, state=state)
                 out[:, lo:hi] = self._chunk_terms(actions[lo:hi], init, state)
         out[0, ~ok] = np.nan
         return out
+
+    def _until_ended(self, ctrl, init, state) -> None:
+        """Fill ``state`` up to the call of ``STRIDE`` env steps in which each episode ended.
+
+        Episodes go to the worker threads one at a time (GIL released while MuJoCo steps).
+        Later entries of ``state`` are left as they were: nothing reads past the step an
+        episode ended at.
+        """
+        if self._workers is None:
+            self._workers = concurrent.futures.ThreadPoolExecutor(
+                self.nthread, thread_name_prefix="cpgjax-mujoco"
+            )
+
+        def one(i: int) -> None:
+            self._episode(ctrl[i : i + 1], init[i : i + 1], state[i : i + 1])
+
+        for _ in self._workers.map(one, range(ctrl.shape[0])):
+            pass  # re-raises a worker's exception here
+
+    def _episode(self, ctrl, init, state) -> None:
+        local, m, morph = self._local, self.model, self.morph
+        if not hasattr(local, "data"):
+            local.data, local.runner = mujoco.MjData(m), rollout.Rollout(nthread=0)
+        d, fs, nq, nv = local.data, morph.frame_skip, m.nq, m.nv
+        nsub = ctrl.shape[1]
+        start, warm = init, None
+        for lo in range(0, nsub, STRIDE * fs):
+            hi = min(nsub, lo + STRIDE * fs)
+            out = state[:, lo:hi]  # a contiguous view: MuJoCo writes into it
+            local.runner.rollout(
+                [m], [d], start, ctrl[:, lo:hi], state=out, initial_warmstart=warm,
+                nstep=hi - lo, skip_checks=True,
+            )
+            if d.warning.number.any():
+                # A warning froze the rollout (MuJoCo reset it); an uninterrupted rollout
+                # repeats that state to its end, and so does this one.
+                state[:, hi:] = state[:, hi - 1 : hi]
+                return
+            ends = out[0, fs - 1 :: fs]
+            if not morph.healthy(ends[:, 1 : 1 + nq], ends[:, 1 + nq : 1 + nq + nv], np).all():
+                return
+            start, warm = state[:, hi - 1], d.qacc_warmstart[None].copy()
 
     def _chunk_terms(self, actions, init, state) -> np.ndarray:
         morph, m = self.morph, self.model
