@@ -102,6 +102,16 @@ def test_c_engine_stops_an_ended_episode_after_computing_it_exactly():
         assert np.all(np.isnan(until[i, k * fs :]))  # not simulated past the call it ended in
 
 
+def test_c_engine_terms_do_not_depend_on_threads_or_order():
+    # Ant's contact and x are replayed per episode on the worker threads
+    morph = morphologies.ANT
+    acts, qp, qv = (np.concatenate([x, x[::-1]]).astype(np.float64) for x in episodes(morph))
+    one = mujoco_c.Simulator(morph, nthread=1).terms(acts, qp, qv)
+    three = mujoco_c.Simulator(morph, nthread=3).terms(acts[::-1], qp[::-1], qv[::-1])
+    np.testing.assert_array_equal(three[:, ::-1], one)
+    assert np.any(one[4] > 0) and np.any(one[2] < T)  # contact replayed; an episode ended
+
+
 @pytest.mark.parametrize("backend", ["mjx", "warp"])
 @pytest.mark.slow
 def test_gpu_engines_equal_gymnasium_in_float32(reference, backend):

@@ -34,7 +34,7 @@ CHUNK = 512
 STATE_BUDGET = 2**26
 """Float64 entries of that buffer at most (512 MiB)."""
 STRIDE = 50
-"""Env steps per call when an episode can end early (at most ``STRIDE - 1`` simulated after it ended)."""
+"""Env steps per call where an episode can end early (at most STRIDE - 1 run past its end)."""
 
 
 def num_threads() -> int:
@@ -70,7 +70,7 @@ class Simulator:
         self._buf: np.ndarray | None = None
         self._lock = threading.Lock()
         self._workers: concurrent.futures.ThreadPoolExecutor | None = None
-        self._local = threading.local()  # a worker's own MjData and calling-thread rollout
+        self._local = threading.local()  # see _each
 
     def initial_states(self, qpos0: np.ndarray, qvel0: np.ndarray) -> np.ndarray:
         """Full-physics state rows (time 0) for the given positions and velocities."""
@@ -106,47 +106,60 @@ class Simulator:
         out[0, ~ok] = np.nan
         return out
 
-    def _until_ended(self, ctrl, init, state) -> None:
-        """Fill ``state`` up to the call of ``STRIDE`` env steps in which each episode ended.
+    def _each(self, fn, n: int) -> list:
+        """``[fn(i, data, runner) for i in range(n)]`` on the worker threads, one episode at a time.
 
-        Episodes go to the worker threads one at a time (GIL released while MuJoCo steps).
-        Later entries of ``state`` are left as they were: nothing reads past the step an
-        episode ended at.
+        Each worker has its own ``MjData`` and calling-thread rollout; MuJoCo releases the
+        GIL while it steps.  A worker's exception is raised here.
         """
         if self._workers is None:
             self._workers = concurrent.futures.ThreadPoolExecutor(
                 self.nthread, thread_name_prefix="cpgjax-mujoco"
             )
+        local = self._local
 
-        def one(i: int) -> None:
-            self._episode(ctrl[i : i + 1], init[i : i + 1], state[i : i + 1])
+        def one(i: int):
+            if not hasattr(local, "data"):
+                local.data, local.runner = mujoco.MjData(self.model), rollout.Rollout(nthread=0)
+            return fn(i, local.data, local.runner)
 
-        for _ in self._workers.map(one, range(ctrl.shape[0])):
-            pass  # re-raises a worker's exception here
+        return list(self._workers.map(one, range(n)))
 
-    def _episode(self, ctrl, init, state) -> None:
-        local, m, morph = self._local, self.model, self.morph
-        if not hasattr(local, "data"):
-            local.data, local.runner = mujoco.MjData(m), rollout.Rollout(nthread=0)
-        d, fs, nq, nv = local.data, morph.frame_skip, m.nq, m.nv
-        nsub = ctrl.shape[1]
-        start, warm = init, None
-        for lo in range(0, nsub, STRIDE * fs):
-            hi = min(nsub, lo + STRIDE * fs)
-            out = state[:, lo:hi]  # a contiguous view: MuJoCo writes into it
-            local.runner.rollout(
-                [m], [d], start, ctrl[:, lo:hi], state=out, initial_warmstart=warm,
-                nstep=hi - lo, skip_checks=True,
-            )
-            if d.warning.number.any():
-                # A warning froze the rollout (MuJoCo reset it); an uninterrupted rollout
-                # repeats that state to its end, and so does this one.
-                state[:, hi:] = state[:, hi - 1 : hi]
-                return
-            ends = out[0, fs - 1 :: fs]
-            if not morph.healthy(ends[:, 1 : 1 + nq], ends[:, 1 + nq : 1 + nq + nv], np).all():
-                return
-            start, warm = state[:, hi - 1], d.qacc_warmstart[None].copy()
+    def _until_ended(self, ctrl, init, state) -> None:
+        """Fill ``state`` up to the call of ``STRIDE`` env steps in which each episode ended.
+
+        Later entries of ``state`` are left as they were: nothing reads past the step an
+        episode ended at.
+        """
+        m, morph = self.model, self.morph
+        fs, nq, nv, nsub = morph.frame_skip, m.nq, m.nv, ctrl.shape[1]
+
+        def episode(i, d, runner) -> None:
+            start, warm = init[i : i + 1], None
+            for lo in range(0, nsub, STRIDE * fs):
+                hi = min(nsub, lo + STRIDE * fs)
+                out = state[i : i + 1, lo:hi]  # a contiguous view: MuJoCo writes into it
+                runner.rollout(
+                    [m],
+                    [d],
+                    start,
+                    ctrl[i : i + 1, lo:hi],
+                    state=out,
+                    initial_warmstart=warm,
+                    nstep=hi - lo,
+                    skip_checks=True,
+                )
+                if d.warning.number.any():
+                    # A warning froze the rollout (MuJoCo reset it); an uninterrupted rollout
+                    # repeats that state to its end, and so does this one.
+                    state[i, hi:] = state[i, hi - 1]
+                    return
+                ends = out[0, fs - 1 :: fs]
+                if not morph.healthy(ends[:, 1 : 1 + nq], ends[:, 1 + nq : 1 + nq + nv], np).all():
+                    return
+                start, warm = state[i : i + 1, hi - 1], d.qacc_warmstart[None].copy()
+
+        self._each(episode, ctrl.shape[0])
 
     def _chunk_terms(self, actions, init, state) -> np.ndarray:
         morph, m = self.morph, self.model
@@ -187,25 +200,31 @@ class Simulator:
         Gymnasium reads ``xpos`` and (after ``mj_rnePostConstraint``) ``cfrc_ext`` once
         ``mj_step`` returns: quantities of the last substep's last forward pass, which the
         state buffer does not hold.  That substep is run again here from the stored state
-        it started from (without its solver warm start, which moves the forces by less than
-        the solver's tolerance).
+        it started from.  Its solver warm start is the replayed step's before it (zero for
+        an episode's first), not the one the rollout had, which moves the forces by less
+        than the solver's tolerance; so each episode's replay is the same on any thread.
         """
-        m, d, morph, fs = self.model, self.datas[0], self.morph, self.morph.frame_skip
-        n = actions.shape[0]
-        x, contact = np.zeros(n), np.zeros(n)
+        m, morph, fs = self.model, self.morph, self.morph.frame_skip
         every = bool(morph.contact_cost_weight)  # else only the last counted step is needed
-        for i, k in enumerate(steps):
-            for j in range(int(k)) if every else [int(k) - 1]:
+
+        def episode(i, d, runner) -> tuple[float, float]:
+            k = int(steps[i])
+            d.qacc_warmstart[:] = 0.0
+            forces = np.empty((k if every else 1, *d.cfrc_ext.shape))
+            for n, j in enumerate(range(k) if every else [k - 1]):
                 at = fs * (j + 1) - 1  # substeps done before the last one of step j
                 mujoco.mj_setState(m, d, init[i] if at == 0 else state[i, at - 1], self.spec)
                 d.ctrl[:] = actions[i, j]
                 mujoco.mj_step(m, d)
                 if every:
                     mujoco.mj_rnePostConstraint(m, d)
-                    contact[i] += morph.contact_term(d.cfrc_ext, np)
-            if morph.x_body is not None:
-                x[i] = d.xpos[morph.x_body, morph.x_index]
-        return x, contact
+                    forces[n] = d.cfrc_ext
+            x = d.xpos[morph.x_body, morph.x_index] if morph.x_body is not None else 0.0
+            # summed step by step, in order, as Gymnasium's episode adds its rewards
+            return x, float(np.cumsum(morph.contact_term(forces, np))[-1]) if every else 0.0
+
+        x, contact = zip(*self._each(episode, actions.shape[0]), strict=True)
+        return np.array(x), np.array(contact)
 
     def _state_buffer(self, n: int, nstep: int) -> np.ndarray:
         shape = (n, nstep, self.nstate)
