@@ -3,8 +3,9 @@ and the split of a campaign between a GPU engine and the C engine on the host's 
 
 - The C engine's time grows with the work: env steps / rate.  The rate is measured here,
   in a probe of a few seconds: random-action episodes of the body at the program's width
-  on every thread the C engine uses, physics only; training adds the controller, the
-  strategy and the final evaluation (:data:`C_TRAINING_SHARE`).
+  on every thread the C engine uses, physics only, each simulated to its last step (where
+  episodes end early and training stops them there, an upper bound on the time); training
+  adds the controller, the strategy and the final evaluation (:data:`C_TRAINING_SHARE`).
 - MuJoCo Warp on a GPU runs one batched call per env step whose cost is about constant
   below its knee: ``WARP_CALL_S + WARP_WORLD_S * worlds`` seconds (fit to one H200,
   benchmarks/README.md: 2.14 ms at 1,200 worlds, 4.75 ms at 16,384).  A program of many
@@ -35,7 +36,8 @@ took 297 s and the whole call 325 s (the final evaluation included)."""
 
 C_ENGINE_SOURCE = (
     f"probed here (about a second of random-action episodes per body on the C engine's "
-    f"threads, physics only) x {C_TRAINING_SHARE} for the controller and strategy"
+    f"threads, physics only, each to its last step: an upper bound where episodes end "
+    f"early) x {C_TRAINING_SHARE} for the controller and strategy"
 )
 """Where a C-engine rate of :func:`c_engine_rate` comes from, as ``--list`` says it."""
 
@@ -55,7 +57,7 @@ def probe(body: str, worlds: int, seconds: float = 2.0, threads: int | None = No
     from cpgjax.physics import mujoco_c
 
     morph = morphologies.get(body)
-    sim = mujoco_c.Simulator(morph, nthread=threads)
+    sim = mujoco_c.Simulator(morph, nthread=threads, stop_ended=False)
     m = sim.model
     rng = np.random.default_rng(0)
     n = int(max(1, min(worlds, 64 * sim.nthread)))  # wider calls cost the same per env step

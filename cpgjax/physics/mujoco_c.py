@@ -54,10 +54,15 @@ def num_threads() -> int:
 
 
 class Simulator:
-    """A thread pool, one MjData per thread and reusable buffers for one model."""
+    """A thread pool, one MjData per thread and reusable buffers for one model.
 
-    def __init__(self, morph: Morphology, nthread: int | None = None):
+    ``stop_ended=False`` simulates every episode to its last step, as before episodes
+    that end early were stopped (the cost probe's upper bound).
+    """
+
+    def __init__(self, morph: Morphology, nthread: int | None = None, stop_ended: bool = True):
         self.morph = morph
+        self.stop_ended = stop_ended and morph.terminate_when_unhealthy  # see _until_ended
         self.model = morph.model()
         self.nthread = nthread or num_threads()
         self.pool = rollout.Rollout(nthread=self.nthread)
@@ -98,7 +103,7 @@ class Simulator:
                 ctrl = np.repeat(np.nan_to_num(actions[lo:hi]), fs, axis=1)
                 init = self.initial_states(qpos0[lo:hi], qvel0[lo:hi])
                 state = self._state_buffer(hi - lo, t * fs)
-                if self.morph.terminate_when_unhealthy:
+                if self.stop_ended:
                     self._until_ended(ctrl, init, state)
                 else:
                     self.pool.rollout(m, self.datas, init, ctrl, state=state)
