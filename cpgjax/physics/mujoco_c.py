@@ -115,7 +115,7 @@ class Simulator:
         """``[fn(i, data, runner) for i in range(n)]`` on the worker threads, one episode at a time.
 
         Each worker has its own ``MjData`` and calling-thread rollout; MuJoCo releases the
-        GIL while it steps.  A worker's exception is raised here.
+        GIL while it steps.  A worker's exception is raised here, once every episode is done.
         """
         if self._workers is None:
             self._workers = concurrent.futures.ThreadPoolExecutor(
@@ -128,7 +128,9 @@ class Simulator:
                 local.data, local.runner = mujoco.MjData(self.model), rollout.Rollout(nthread=0)
             return fn(i, local.data, local.runner)
 
-        return list(self._workers.map(one, range(n)))
+        futures = [self._workers.submit(one, i) for i in range(n)]
+        concurrent.futures.wait(futures)  # all done, even where one failed: none writes later
+        return [f.result() for f in futures]
 
     def _until_ended(self, ctrl, init, state) -> None:
         """Fill ``state`` up to the call of ``STRIDE`` env steps in which each episode ended.
