@@ -416,15 +416,28 @@ def noise_sweep(records: list[Record], levels=SWEEP, episodes: int = 5) -> dict:
     return res
 
 
-def gaits(records: list[Record], out: Path) -> dict[str, Path]:
-    """Fig. 4 and each other body's gait: seed 0's EA policy rendered through Gymnasium."""
-    from cpgjax import folders, replay
+def gait_runs(records: list[Record]) -> dict[str, Record]:
+    """The run whose gait the report shows for each body: a finished run with EA parameters,
+    the paper's alternating_noisy where there is one, else the highest mean final EA best."""
+    from cpgjax import folders
+
+    def rank(r: Record) -> tuple[bool, float]:
+        return r.experiment == "alternating_noisy", float(np.mean(r.best["ea"][:, -1]))
 
     chosen: dict[str, Record] = {}
     for r in records:
         if r.summary is not None and folders.RunFolder(r.folder).params_file("ea").exists():
-            if r.body not in chosen or r.experiment == "alternating_noisy":
+            if r.body not in chosen or rank(r) > rank(chosen[r.body]):
                 chosen[r.body] = r
+    return chosen
+
+
+def gaits(records: list[Record], out: Path) -> dict[str, Path]:
+    """Fig. 4 and each other body's gait (:func:`gait_runs`): seed 0's EA policy rendered
+    through Gymnasium."""
+    from cpgjax import replay
+
+    chosen = gait_runs(records)
     written = {}
     for body, r in chosen.items():
         theta, member = replay.load_policy(r.folder, "ea", 0)

@@ -1,5 +1,6 @@
 """The claims' verdict rules by hand, and the report on run folders it did not write."""
 
+import dataclasses
 import json
 import shutil
 
@@ -167,3 +168,12 @@ def test_the_same_run_on_two_engines_is_compared(finished, tmp_path):
     metrics.write_text("\n".join(moved) + "\n")
     rows = [x for x in report.engines_table(report.discover([runs])) if x.startswith("| `")]
     assert all(r.endswith("| differ |") for r in rows), rows
+
+
+def test_the_gait_shown_is_the_paper_run_or_the_best_finished_one(finished):
+    (r,) = report.discover([finished.parent])
+    better = dataclasses.replace(r, experiment="other", best={"ea": r.best["ea"] + 1000})
+    worse = dataclasses.replace(r, experiment="another")
+    assert report.gait_runs([worse, better]) == {r.body: better}
+    assert report.gait_runs([better, r, worse]) == {r.body: r}  # alternating_noisy first
+    assert report.gait_runs([worse, dataclasses.replace(better, summary=None)]) == {r.body: worse}
