@@ -56,8 +56,8 @@ def num_threads() -> int:
 class Simulator:
     """A thread pool, one MjData per thread and reusable buffers for one model.
 
-    ``stop_ended=False`` simulates every episode to its last step, as before episodes
-    that end early were stopped (the cost probe's upper bound).
+    ``stop_ended=False`` simulates every episode to its last step, also past the step it
+    ended at (the same terms at an upper bound of the cost: the cost probe's).
     """
 
     def __init__(self, morph: Morphology, nthread: int | None = None, stop_ended: bool = True):
