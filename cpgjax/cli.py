@@ -278,8 +278,12 @@ def _member(m: config_lib.TrainConfig, values: dict[Option, Any], preset) -> con
     member_values = {
         o: v for o, v in values.items() if o.node == "member" and o.field.name != "backend"
     }
-    if any(o.field.name == "body" for o in member_values):  # another body: its own digest
-        m = dataclasses.replace(m, body="half_cheetah", body_digest="")
+    body = next((v for o, v in member_values.items() if o.field.name == "body"), None)
+    if body is not None:  # another body: its own digest and network settings
+        from cpgjax import experiments
+
+        net = experiments.body_network(body)
+        m = dataclasses.replace(m, body="half_cheetah", body_digest="", network=net)
     m = dataclasses.replace(
         m,
         protocol=_replace(protocol, "protocol", values),

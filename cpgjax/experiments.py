@@ -15,10 +15,11 @@ noisy
 PI^BB always uses fixed centres.  500 generations (epochs) of 1000-step episodes.
 All four train Half Cheetah; ``ant_nominal``, ``ant_alternating_noisy``,
 ``walker2d_nominal`` and ``walker2d_alternating_noisy`` are the same tests on the
-paper's future-work bodies (:mod:`cpgjax.morphologies`); Walker2d's draw its motor weights
-``N(0, 0.1^2)`` (``Network.weight_std``): from the paper's ``N(-1, 1)`` every walker falls
-within about 10 steps and ends its episode, and training gains nothing (the bodies study
-keeps those runs as ``walker2d_*_paper_init``).
+paper's future-work bodies (:mod:`cpgjax.morphologies`).  Walker2d draws its motor weights
+``N(0, 0.1^2)`` (:data:`BODY_NETWORK`), in its own experiments and under any other one put
+on it: from the paper's ``N(-1, 1)`` every walker falls within about 10 steps and ends
+its episode, and training gains nothing (the bodies study keeps those runs as
+``walker2d_*_paper_init``).
 
 Each :class:`Experiment` is a factory: ``get("nominal").config("ea", steps=100)`` is the
 :class:`~cpgjax.config.TrainConfig` of that test for that strategy.  Where the paper's
@@ -39,6 +40,16 @@ from cpgjax import cpg, physics
 from cpgjax.algorithms import registry
 from cpgjax.config import PROTOCOLS, Protocol, TrainConfig
 from cpgjax.rbfn import Network
+
+
+BODY_NETWORK: dict[str, Network] = {"walker2d": Network(weight_std=0.1)}
+"""A built-in body's network settings where the paper's do not suit it."""
+
+
+def body_network(body: str) -> Network:
+    """The network settings an experiment on ``body`` starts from (the paper's, but
+    :data:`BODY_NETWORK`)."""
+    return BODY_NETWORK.get(body, Network())
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +94,8 @@ class Experiment:
             noise_sigma=self.noise_sigma if noise_sigma is None else noise_sigma,
             learn_centres=self.ea_learn_centres and entry.learns_centres,
             protocol=protocol or Protocol(),
-            network=network or self.network,
+            network=network
+            or (body_network(body) if body and body != self.morphology else self.network),
             generations=self.generations if generations is None else generations,
             steps=self.steps if steps is None else steps,
             backend=concrete,
@@ -130,7 +142,7 @@ EXPERIMENTS: dict[str, Experiment] = {
                 noise,
                 ea_learn_centres=True,
                 morphology=body,
-                network=Network(weight_std=0.1) if body == "walker2d" else Network(),
+                network=body_network(body),
             )
             for body in ("ant", "walker2d")
             for name, what, sets, noise in (

@@ -6,7 +6,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from cpgjax import experiments, morphologies, physics, trainer
+from cpgjax import experiments, morphologies, physics, rbfn, run, trainer
 from cpgjax.physics import mujoco_c
 
 T = 60
@@ -205,3 +205,20 @@ def test_morphology_experiments_train_and_record_their_body():
     )
     with pytest.raises(ValueError, match="body='dog' is unknown; allowed: half_cheetah, ant"):
         experiments.config("nominal", "ea", body="dog")
+
+
+def test_a_body_brings_its_network_settings_unless_they_are_given():
+    # Walker2d falls from the paper's N(-1, 1) weights: on it any experiment draws N(0, 0.1^2)
+    paper, small = rbfn.Network(), rbfn.Network(weight_std=0.1)
+    assert experiments.config("alternating", body="walker2d").network == small
+    assert experiments.config("walker2d_nominal").network == small
+    assert experiments.config("walker2d_nominal", body="half_cheetah").network == paper
+    assert experiments.config("alternating", body="ant").network == paper
+
+    def member(*flags):
+        args = run.build_parser().parse_args(["alternating", "--algorithm", "ea", *flags])
+        return run._config(args)[0].members[0]
+
+    assert member("--body", "walker2d").network == small
+    assert member("--body", "walker2d", "--network-weight-std", "0.3").network.weight_std == 0.3
+    assert member().network == paper and member().body == "half_cheetah"
