@@ -41,7 +41,6 @@ from cpgjax.algorithms import registry
 from cpgjax.config import PROTOCOLS, Protocol, TrainConfig
 from cpgjax.rbfn import Network
 
-
 BODY_NETWORK: dict[str, Network] = {"walker2d": Network(weight_std=0.1)}
 """A built-in body's network settings where the paper's do not suit it."""
 

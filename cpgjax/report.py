@@ -310,10 +310,45 @@ def bodies_table(records: list[Record], gaits: dict) -> list[str]:
         for s in r.best:
             f = stats.summary(r.final(s))
             lines.append(f"| {r.reading} | {r.body} | {s} | {f['n']} | {_ci(f)} |")
-    lines.append("")
+    lines += ["", *body_comparisons(rows)]
     for body, strip in gaits.items():
         lines += [f"![{body} gait]({strip})", ""]
     return lines
+
+
+def body_comparisons(records: list[Record]) -> list[str]:
+    """The paper's EA-against-PI^BB claims judged on other bodies: each run of experiment
+    ``{body}_{name}`` against the claims of Half Cheetah's ``name`` that compare the two
+    (a reward level, 1200 or 400, does not carry over to another body).  Runs on other
+    network settings than their body's own (Walker2d's paper-init runs, whose walkers all
+    fall) are left out."""
+    from cpgjax import experiments
+
+    lines = []
+    for r in records:
+        if r.members[0].network != experiments.body_network(r.body):
+            continue
+        base = r.experiment.removeprefix(f"{r.body}_")
+        for c in claims.CLAIMS:
+            if c.experiment != base or not c.b or c.measure != "reward":
+                continue
+            x = claims.judge(c, r.measure(c))
+            if x is None:
+                continue
+            if r.summary is None:  # a claim is about the finished run
+                x["verdict"] = x["one_run"]["verdict"] = "undecided (unfinished)"
+            cells = [c.figure, c.text, r.reading, x["n"], _ci(x["a"]), _ci(x["b"]),
+                     _ci(x["diff"]), x["verdict"], *_one_run(c, x, ".0f")]  # fmt: skip
+            lines.append("| " + " | ".join(map(str, cells)) + " |")
+    if not lines:
+        return []
+    head = ["The paper's comparisons of EA and PI^BB on these bodies (the claim of the Half "
+            "Cheetah experiment of the same name, on runs with the body's own network "
+            "settings; verdicts by the rules of the claims table):",
+            "", "| Fig. | claim | run | seeds | EA | PI^BB | EA − PI^BB | verdict (mean) | "
+            "one run: 95 % prediction | runs as claimed | verdict (one run) |",
+            "|---|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    return [*head, *lines, ""]
 
 
 def speed_table(records: list[Record]) -> list[str]:

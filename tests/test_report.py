@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from cpgjax import claims, report, run, stats
+from cpgjax import claims, rbfn, report, run, stats
 
 ABOVE = claims.Claim("6", "alternating", "EA above 1000", "above", "ea", value=1000)
 NEAR = claims.Claim("7", "alternating_noisy", "EA ≈ 1200", "near", "ea", value=1200, margin=0.2)
@@ -177,3 +177,18 @@ def test_the_gait_shown_is_the_paper_run_or_the_best_finished_one(finished):
     assert report.gait_runs([worse, better]) == {r.body: better}
     assert report.gait_runs([better, r, worse]) == {r.body: r}  # alternating_noisy first
     assert report.gait_runs([worse, dataclasses.replace(better, summary=None)]) == {r.body: worse}
+
+
+def test_the_paper_comparisons_are_judged_on_other_bodies(finished):
+    (r,) = report.discover([finished.parent])
+
+    def on_walker(network):
+        ms = tuple(dataclasses.replace(m, body="walker2d", network=network) for m in r.members)
+        return dataclasses.replace(r, experiment="walker2d_alternating_noisy", members=ms)
+
+    own, paper = on_walker(rbfn.Network(weight_std=0.1)), on_walker(rbfn.Network())
+    rows = [x for x in report.body_comparisons([own, paper]) if x.startswith("| 7 ")]
+    (claim,) = [c for c in claims.CLAIMS if c.text == "EA beats PI^BB under noise"]
+    x = claims.judge(claim, own.measure(claim))
+    assert rows == [rows[0]] and f"| {x['verdict']} |" in rows[0]  # paper-init: left out
+    assert "(provisional)" in x["verdict"] and "| 2 |" in rows[0]
