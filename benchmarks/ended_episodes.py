@@ -15,19 +15,17 @@ from __future__ import annotations
 import argparse
 import time
 
-import jax
 import numpy as np
+import physics_throughput as pt
 
-from cpgjax import evaluate, experiments
+from cpgjax import experiments
 from cpgjax.physics import mujoco_c
 
 
 def episodes(name: str, batch: int, steps: int):
     """Actions and reset states of ``batch`` initial controllers of experiment ``name``."""
     ec = experiments.config(name, "ea", steps=steps, backend="mujoco").eval_config
-    keys = jax.random.split(jax.random.key(0), batch)
-    thetas = jax.vmap(lambda k: evaluate.init_theta(k, ec))(keys)
-    ep = jax.jit(lambda t, k: evaluate.episodes(ec, t, k))(thetas, jax.random.key(1))
+    ep = pt.trainer_episodes(ec, batch)
     acts, qp, qv = (np.asarray(x, np.float64) for x in (ep.actions, ep.qpos0, ep.qvel0))
     nq, nv = qp.shape[-1], qv.shape[-1]
     return ec.morph, (acts.reshape(-1, *acts.shape[-2:]), qp.reshape(-1, nq), qv.reshape(-1, nv))

@@ -20,7 +20,7 @@ import jax
 import numpy as np
 import physics_throughput as pt
 
-from cpgjax import evaluate, experiments, trainer
+from cpgjax import experiments, trainer
 from cpgjax import halfcheetah as hc
 from cpgjax.physics import mujoco_c
 
@@ -49,12 +49,8 @@ def raw_rate(config, batch: int) -> float:
     The episodes are the trainer's own: random-init controllers under the experiment's
     CPG sets and noise (contact-heavy gaits cost the solver more than gentle ones).
     """
-    ec = config.eval_config
-    thetas = jax.vmap(lambda k: evaluate.init_theta(k, ec))(
-        jax.random.split(jax.random.key(0), batch)
-    )
-    ep = jax.jit(lambda t, k: evaluate.episodes(ec, t, k))(thetas, jax.random.key(1))
-    steps = ec.steps
+    ep = pt.trainer_episodes(config.eval_config, batch)
+    steps = config.eval_config.steps
     if config.backend == "mujoco":
         _, s = pt.time_call(pt.raw_rollout(ep.actions, ep.qpos0, ep.qvel0), 2)
     else:

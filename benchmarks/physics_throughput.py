@@ -45,6 +45,17 @@ def inputs(batch: int, steps: int):
     return jax.block_until_ready((acts, qp, qv))
 
 
+def trainer_episodes(ec, batch: int):
+    """The episodes of ``batch`` initial controllers of an evaluation config ``ec`` (the
+    trainer's own weight draw, CPG sets and noise): an ``evaluate.episodes`` result."""
+    from cpgjax import evaluate
+
+    thetas = jax.vmap(lambda k: evaluate.init_theta(k, ec))(
+        jax.random.split(jax.random.key(0), batch)
+    )
+    return jax.jit(lambda t, k: evaluate.episodes(ec, t, k))(thetas, jax.random.key(1))
+
+
 def time_call(fn, repeats: int) -> tuple[float, float]:
     """(first-call seconds, best seconds over ``repeats`` further calls)."""
     t0 = time.perf_counter()
