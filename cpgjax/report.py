@@ -151,6 +151,21 @@ def _one_run(claim, x: dict, fmt: str) -> list[str]:
     return [span, f"{o['as_claimed']} of {o['of']} {what}", o["verdict"]]
 
 
+def _judged(claim, r: Record, authors: float | None = None) -> dict | None:
+    """:func:`cpgjax.claims.judge` on run ``r`` (undecided while the run is unfinished: a
+    claim is about the finished run)."""
+    x = claims.judge(claim, r.measure(claim), authors=authors)
+    if x is not None and r.summary is None:
+        x["verdict"] = x["one_run"]["verdict"] = "undecided (unfinished)"
+    return x
+
+
+def _claim_cells(claim, what: str, r: Record, x: dict, fmt: str) -> list:
+    """A claim row's cells from its figure to its one-run verdict."""
+    return [claim.figure, what, r.reading, x["n"], _ci(x["a"], fmt), _ci(x["b"], fmt),
+            _ci(x["diff"], fmt), x["verdict"], *_one_run(claim, x, fmt)]  # fmt: skip
+
+
 def claims_table(records: list[Record]) -> list[str]:
     """A row per claim and reading (Half Cheetah runs of the claim's experiment)."""
     lines = [
@@ -170,9 +185,7 @@ def claims_table(records: list[Record]) -> list[str]:
         rows = []
         for r in records:
             if r.experiment == c.experiment and r.body == "half_cheetah":
-                x = claims.judge(c, r.measure(c), authors=value)
-                if x is not None and r.summary is None:  # a claim is about the finished run
-                    x["verdict"] = x["one_run"]["verdict"] = "undecided (unfinished)"
+                x = _judged(c, r, authors=value)
                 rows += [(r, x)] if x is not None else []
         if not rows:
             lines.append(
@@ -181,8 +194,7 @@ def claims_table(records: list[Record]) -> list[str]:
         for r, x in rows:
             inside = x["one_run"]["authors_inside"]
             mark = text if inside is None else f"{text}, {'inside' if inside else 'outside'}"
-            cells = [c.figure, what, r.reading, x["n"], _ci(x["a"], fmt), _ci(x["b"], fmt),
-                     _ci(x["diff"], fmt), x["verdict"], *_one_run(c, x, fmt), mark]  # fmt: skip
+            cells = [*_claim_cells(c, what, r, x, fmt), mark]
             lines.append("| " + " | ".join(map(str, cells)) + " |")
     return lines
 
@@ -332,14 +344,10 @@ def body_comparisons(records: list[Record]) -> list[str]:
         for c in claims.CLAIMS:
             if c.experiment != base or not c.b or c.measure != "reward":
                 continue
-            x = claims.judge(c, r.measure(c))
-            if x is None:
-                continue
-            if r.summary is None:  # a claim is about the finished run
-                x["verdict"] = x["one_run"]["verdict"] = "undecided (unfinished)"
-            cells = [c.figure, c.text, r.reading, x["n"], _ci(x["a"]), _ci(x["b"]),
-                     _ci(x["diff"]), x["verdict"], *_one_run(c, x, ".0f")]  # fmt: skip
-            lines.append("| " + " | ".join(map(str, cells)) + " |")
+            x = _judged(c, r)
+            if x is not None:
+                cells = _claim_cells(c, c.text, r, x, ".0f")
+                lines.append("| " + " | ".join(map(str, cells)) + " |")
     if not lines:
         return []
     head = ["The paper's comparisons of EA and PI^BB on these bodies (the claim of the Half "
