@@ -2,9 +2,10 @@
 # One slice (one device call, at most ~9 minutes) of the campaign on a GPU host, used whole.
 # PHASE=train: `cpgjax.study STUDIES --engines warp,mujoco` splits the runs between MuJoCo
 # Warp on the GPU and the C engine on the host's other cores and trains both at once (its
-# --list, the projection, goes to OUTDIR/plan.txt first).  PHASE=measure: the C engine
-# trains CPU_STUDY (ONLY: its runs) on cores 4.. while the GPU measures warp's determinism
-# cost and the ISA check of the pinned tests, then trains GPU_STUDY for what is left.
+# --list, the projection, goes to OUTDIR/plan.txt first; ONLY: which of their runs).
+# PHASE=measure: the C engine trains CPU_STUDY (ONLY: its runs) on cores 4.. while the GPU
+# measures warp's determinism cost and the ISA check of the pinned tests, then trains
+# GPU_STUDY for what is left.
 #   bash benchmarks/gpu_campaign.sh PHASE OUTDIR
 # Studies live in /tmp/host_results on the host while it stays warm (copied from the tree's
 # results/ the first time); every call copies them to OUTDIR/results: put that back under
@@ -61,10 +62,10 @@ EOF2
       echo "gpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/gpu_study.log"
     fi ;;
   train)
-    python3 -m cpgjax.study "${STUDIES:-paper,strategies}" --engines warp,mujoco --out "$hr" \
-      --list > "$out/plan.txt" 2>&1
-    python3 -m cpgjax.study "${STUDIES:-paper,strategies}" --engines warp,mujoco --out "$hr" \
-      --budget-minutes "$min" --checkpoint-every 1 ${WARP_ARGS:-} > "$out/gpu_study.log" 2>&1
+    python3 -m cpgjax.study "${STUDIES:-paper,strategies}" ${ONLY:+--only "$ONLY"} --engines warp,mujoco \
+      --out "$hr" --list > "$out/plan.txt" 2>&1
+    python3 -m cpgjax.study "${STUDIES:-paper,strategies}" ${ONLY:+--only "$ONLY"} --engines warp,mujoco \
+      --out "$hr" --budget-minutes "$min" --checkpoint-every 1 ${WARP_ARGS:-} > "$out/gpu_study.log" 2>&1
     echo "split exit $? after $(( $(date +%s) - s )) s" >> "$out/gpu_study.log" ;;
   *) echo "phase: one of measure, train" >&2; exit 2 ;;
 esac
