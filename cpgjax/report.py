@@ -359,26 +359,64 @@ def body_comparisons(records: list[Record]) -> list[str]:
     return [*head, *lines, ""]
 
 
+def _last_host(r: Record) -> tuple[int, str]:
+    """The generation from which the host that trained ``r`` last took it over, and that
+    host's device (a run records a new host where anything that changes its numbers
+    changed: versions, device, the CPU's vector ISA); from its summary where unrecorded."""
+    from cpgjax import folders
+
+    recs = folders.RunFolder(r.folder).versions()
+    if not recs:
+        return 0, r.summary.device if r.summary else "—"
+    last = recs[-1]
+    return int(last.get("from_generation", 0)), str(last.get("device", "?")).split(": ")[-1]
+
+
+def _steps_since(r: Record, g0: int) -> float:
+    """The env steps of all seeds of ``r`` after generation ``g0``."""
+    seeds = next(iter(r.best.values())).shape[0]
+    return sum(v[-1] - (v[g0 - 1] if g0 else 0) for v in r.env_steps.values()) * seeds
+
+
 def speed_table(records: list[Record]) -> list[str]:
+    """Each run's speed on the host that trained it last: its generations from there on,
+    and its program's env steps per second (the runs of one program share each physics
+    call, and so the wall times of metrics.csv)."""
+    from cpgjax import morphologies
+
     lines = [
-        "| run | backend | device | seeds | episodes per generation | s per generation | env steps/s |",  # noqa: E501
-        "|---|---|---|---|---|---|---|",
+        "| run | backend | device | generations timed | runs in its program | seeds | "
+        "episodes per generation | s per generation | env steps/s (its program) |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
+    ending = []
+    hosts = {id(r): _last_host(r) for r in records}
     for r in records:
-        if not len(r.wall) or r.summary is None:
+        g0, device = hosts[id(r)]
+        n = len(r.wall)
+        if n <= g0:
             continue
         seeds = next(iter(r.best.values())).shape[0]
-        per_gen = r.wall[-1] / len(r.wall)
-        episodes = (
-            sum((s[-1] - (s[-2] if len(s) > 1 else 0)) for s in r.env_steps.values())
-            * seeds
-            / r.members[0].steps
-        )
-        rate = sum(s[-1] for s in r.env_steps.values()) * seeds / r.wall[-1]
-        device = r.summary.device
-        cells = [f"`{r.label}`", r.run.backend, device, seeds, f"{episodes:.0f}",
-                 f"{per_gen:.2f}", f"{rate:,.0f}"]  # fmt: skip
+        seconds = r.wall[-1] - (r.wall[g0 - 1] if g0 else 0.0)
+        program = [q for q in records
+                   if hosts[id(q)] == hosts[id(r)] and np.array_equal(q.wall, r.wall)]  # fmt: skip
+        rate = sum(_steps_since(q, g0) for q in program) / max(seconds, 1e-9)
+        episodes = _steps_since(r, n - 1) / r.members[0].steps  # the last generation's
+        if morphologies.get(r.body).terminate_when_unhealthy and r.body not in ending:
+            ending.append(r.body)
+        cells = [f"`{r.label}`", r.run.backend, device, f"{g0 + 1}-{n}", len(program), seeds,
+                 f"{episodes:.0f}", f"{seconds / (n - g0):.2f}", f"{rate:,.0f}"]  # fmt: skip
         lines.append("| " + " | ".join(map(str, cells)) + " |")
+    lines += [
+        "",
+        "Timed from metrics.csv's wall times (training, compiles included) over the "
+        "generations the last host trained.",
+    ]
+    if ending:
+        lines[-1] += (
+            f" Env steps count every episode at its full length, but the {' and '.join(ending)} "
+            "episodes end where the body falls, and MuJoCo simulates no further."
+        )
     lines += [
         "",
         "The authors' implementation (a Python loop over `env.step`): about 59 s a generation, "

@@ -192,3 +192,30 @@ def test_the_paper_comparisons_are_judged_on_other_bodies(finished):
     x = claims.judge(claim, own.measure(claim))
     assert rows == [rows[0]] and f"| {x['verdict']} |" in rows[0]  # paper-init: left out
     assert "(provisional)" in x["verdict"] and "| 2 |" in rows[0]
+
+
+def test_speed_is_timed_on_the_last_host_and_per_program(finished, tmp_path):
+    """Two copies of a run share its wall times: one program of two runs, twice the env
+    steps in the same seconds; a third, on a host recorded from generation 1 on, is timed
+    on generation 2 alone."""
+    runs = tmp_path / "runs"
+    for name in ("a", "b", "c"):
+        shutil.copytree(finished, runs / name)
+    path = runs / "c" / "summary.json"
+    s = json.loads(path.read_text())
+    s["versions"] = [*s["versions"], dict(s["versions"][-1], device="gpu: H0", from_generation=1)]
+    path.write_text(json.dumps(s))
+    a, b, c = report.discover([runs])
+    rows = {r.split(" | ")[0]: r.split(" | ") for r in report.speed_table([a, b, c])
+            if r.startswith("| `")}  # fmt: skip
+
+    def number(cell: str) -> float:
+        return float(cell.strip(" |").replace(",", ""))
+
+    steps = sum(v[-1] for v in a.env_steps.values()) * 2  # two seeds
+    assert rows["| `a`"][2:6] == rows["| `b`"][2:6] == ["cpu", "1-2", "2", "2"]
+    assert number(rows["| `a`"][8]) == round(2 * steps / a.wall[-1])
+    assert rows["| `c`"][2:5] == ["H0", "2-2", "1"]
+    last = sum(v[-1] - v[0] for v in c.env_steps.values()) * 2
+    assert number(rows["| `c`"][7]) == round(c.wall[-1] - c.wall[0], 2)
+    assert number(rows["| `c`"][8]) == round(last / (c.wall[-1] - c.wall[0]))
