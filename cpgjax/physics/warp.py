@@ -23,7 +23,7 @@ Warp computes in float32.  Contact and constraint buffers are sized from the mod
 episode into NaN and logs a warning once, so the physics never silently differs from
 the C engine's.  Under ``vmap`` (over seeds, say) the call receives the whole batch,
 as the C engine's callback does.  A model whose physics MJWarp computes otherwise than
-the C engine (Ant) is refused before anything is allocated
+the C engine (Ant, before mujoco-mjx 4.1) is refused before anything is allocated
 (:func:`cpgjax.physics.gpu_engine_gaps`).
 """
 
