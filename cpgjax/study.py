@@ -57,6 +57,7 @@ class Planned:
     same_as: Path | None = None  # the folder that trains this same run (share_identical)
     shared: tuple[int, ...] = ()  # members another new run trains with it (share_members)
     shared_with: tuple[str, ...] = ()  # that run of each shared member (its name)
+    elsewhere: str = ""  # where this run, new here, is started on another engine
 
     @property
     def to_train(self) -> bool:
@@ -166,8 +167,27 @@ def plan(
             done = rf.generations_done()
             finished = rf.finished(members[0].generations)
             status = "finished" if finished else (f"unfinished at {done}" if done else "new")
-        planned.append(Planned(r, cfg, folder, status, done, study.name))
+        elsewhere = "" if done else _elsewhere(root, engine, r.name)
+        planned.append(Planned(r, cfg, folder, status, done, study.name, elsewhere=elsewhere))
     return planned
+
+
+def _elsewhere(root: Path, engine: str, name: str) -> str:
+    """The other engines' folders of run ``name`` that have trained (``warp at 230``,
+    ``warp finished``): runs made on different engines never resume one another."""
+    from cpgjax import folders
+
+    found = []
+    for other in sorted(root.glob(f"*/{name}")):
+        rf = folders.RunFolder(other)
+        if other.parent.name == engine or not rf.has_config():
+            continue
+        done = rf.generations_done()
+        if rf.finished():
+            found.append(f"{other.parent.name} finished")
+        elif done:
+            found.append(f"{other.parent.name} at {done}")
+    return ", ".join(found)
 
 
 CAMPAIGN = ("paper", "strategies", "bodies", "readings", "noise")
@@ -521,6 +541,11 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
             trained = ", ".join(f"{p.config.members[i].strategy} with {w}"
                                 for i, w in zip(p.shared, p.shared_with, strict=True))  # fmt: skip
             echo(f"  {p.study}/{p.run.name}: {trained} (the same computation, trained once)")
+    for p in planned:
+        if p.to_train and p.elsewhere:
+            echo(f"  {p.study}/{p.run.name}: started on another engine ({p.elsewhere}, in "
+                 f"{p.folder.parent.parent}); runs of different engines are kept apart, so "
+                 f"{p.config.backend} starts it anew")  # fmt: skip
     for engine, (seconds, source) in per_engine.items():
         n = steps.get(engine, 0)
         echo(f"{'all':11} {'':{w}} {engine:7} {'':26} {n:15,} {_hours(seconds):>10}")

@@ -237,3 +237,25 @@ def test_a_member_another_new_run_trains_is_counted_once(tmp_path):
 
     alone = runner.env_steps(ea, trainer.build_algorithm(ea), 2)[-1]
     assert p.env_steps == alone and p.worlds == trainer.build_algorithm(ea).evaluations_per_step
+
+
+def test_list_names_a_run_started_on_another_engine(tmp_path, capsys):
+    """A run new on this engine but trained on another says where, and that it starts anew."""
+    from cpgjax import folders
+
+    (p,) = study.plan(experiments.study("strategies"), tmp_path, "warp", "test", only={"nominal"})
+    rf = folders.RunFolder(p.folder)
+    rf.write_config(p.config)
+    committed = Path(__file__).parents[1] / "results/strategies/warp/nominal/metrics.csv"
+    lines = committed.read_text().splitlines()
+    rf.metrics_file.write_text(
+        "\n".join([lines[0], *(x for x in lines[1:] if int(x.split(",")[3]) <= 7)]) + "\n"
+    )
+    assert study.main(["strategies", "--list", "--backend", "mujoco", "--only", "nominal",
+                       "--out", str(tmp_path)]) == 0  # fmt: skip
+    out = capsys.readouterr().out
+    assert "strategies/nominal: started on another engine (warp at 7, in " in out
+    assert "so mujoco starts it anew" in out
+    (again,) = study.plan(experiments.study("strategies"), tmp_path, "warp", "test",
+                          only={"nominal"})  # fmt: skip
+    assert again.status == "unfinished at 7" and again.elsewhere == ""
