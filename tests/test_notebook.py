@@ -28,6 +28,7 @@ def test_quickstart_executes(monkeypatch, tmp_path):
     ).execute()
     text = "".join(o.get("text", "") for c in nb.cells if c.cell_type == "code" for o in c.outputs)
     assert "Gymnasium return" in text and "cpgjax return" in text
+    assert "committed run, seed 0, 40 steps: Gymnasium return" in text  # results/ of this clone
     # the kernel took the small settings: both trainings ran exactly 3 generations
     assert text.count(", 3 generations, final best per seed") == 2
     # every figure cell shows its figure (importing cpgjax changes no matplotlib backend)
@@ -35,4 +36,4 @@ def test_quickstart_executes(monkeypatch, tmp_path):
         c for c in nb.cells if c.cell_type == "code"
         if any("image/png" in o.get("data", {}) for o in c.outputs)
     ]  # fmt: skip
-    assert len(pictures) == 3
+    assert len(pictures) == 4
