@@ -520,6 +520,30 @@ def projections(planned: list[Planned], rates: dict, engines=()) -> tuple[dict, 
     return per_run, per_engine
 
 
+PACE_WINDOW = 20
+"""Generations of a run's own metrics that ``--list`` reads its pace here from."""
+
+
+def own_pace(p: Planned, window: int = PACE_WINDOW) -> tuple[float, int, int] | None:
+    """``(seconds a generation, first, last generation)`` of ``p``'s last ``window``
+    generations when the host that trained them is this one (the same record: versions,
+    device, ISA, CPU model), from its metrics.csv's wall times; else None."""
+    from cpgjax import folders, versions
+
+    rf = folders.RunFolder(p.folder)
+    if not p.done or not rf.metrics_file.exists():
+        return None
+    recs, now = rf.versions(), versions.record()
+    if not recs or versions.change(recs[-1], now) or recs[-1].get("cpu") != now["cpu"]:
+        return None
+    wall = rf.metrics().wall
+    g0 = max(int(recs[-1].get("from_generation", 0)), len(wall) - window)
+    if len(wall) <= g0:
+        return None
+    seconds = wall[-1] - (wall[g0 - 1] if g0 else 0.0)
+    return float(seconds) / (len(wall) - g0), g0 + 1, len(wall)
+
+
 def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> None:
     """The table of ``--list``: every run with its study, engine, status and size, then the
     env steps and projected time per engine (and ``engines``'s) and where its figure comes
@@ -542,6 +566,13 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
                                 for i, w in zip(p.shared, p.shared_with, strict=True))  # fmt: skip
             echo(f"  {p.study}/{p.run.name}: {trained} (the same computation, trained once)")
     for p in planned:
+        pace = own_pace(p) if p.to_train else None
+        if pace is not None:
+            sec, first, last = pace
+            left = max(m.generations for m in p.config.members) - p.done
+            echo(f"  {p.study}/{p.run.name}: {sec:,.1f} s a generation here over its generations "
+                 f"{first}-{last} (its metrics, with its program's runs): about "
+                 f"{_hours(sec * left)} for the {left} left")  # fmt: skip
         if p.to_train and p.elsewhere:
             echo(f"  {p.study}/{p.run.name}: started on another engine ({p.elsewhere}, in "
                  f"{p.folder.parent.parent}); runs of different engines are kept apart, so "

@@ -60,6 +60,13 @@ def test_a_study_stopped_by_its_budget_resumes_to_the_uninterrupted_numbers(tmp_
     for name in ("paper", "state_noise"):
         assert (cut / root / name / "checkpoints").is_dir()
         assert not (cut / root / name / "summary.json").exists()
+    # --list reads the pace of a run trained on this host from its own metrics
+    with open(cut / root / "paper" / "metrics.csv") as f:
+        wall = float(list(csv.reader(f))[-1][7])
+    assert study.main(["noise", *TINY, "--out", str(cut), "--list"]) == 0
+    assert (f"noise/paper: {wall:,.1f} s a generation here over its generations 1-1 (its metrics, "
+            f"with its program's runs): about {wall * 2 / 60:.0f} min for the 2 left") in (
+        capsys.readouterr().out)  # fmt: skip
     assert study.main(["noise", *TINY, "--out", str(cut)]) == 0
     for name in ("paper", "state_noise"):
         assert read(cut / root / name / "metrics.csv") == read(
