@@ -361,15 +361,14 @@ def body_comparisons(records: list[Record]) -> list[str]:
 
 def _last_host(r: Record) -> tuple[int, str]:
     """The generation from which the host that trained ``r`` last took it over, and that
-    host's device (a run records a new host where anything that changes its numbers
-    changed: versions, device, the CPU's vector ISA); from its summary where unrecorded."""
+    host's device (:meth:`cpgjax.folders.RunFolder.last_host`; its summary's where
+    unrecorded)."""
     from cpgjax import folders
 
-    recs = folders.RunFolder(r.folder).versions()
-    if not recs:
+    g0, rec = folders.RunFolder(r.folder).last_host()
+    if rec is None:
         return 0, r.summary.device if r.summary else "—"
-    last = recs[-1]
-    return int(last.get("from_generation", 0)), str(last.get("device", "?")).split(": ")[-1]
+    return g0, str(rec.get("device", "?")).split(": ")[-1]
 
 
 def _steps_since(r: Record, g0: int) -> float:

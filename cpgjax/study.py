@@ -533,11 +533,11 @@ def own_pace(p: Planned, window: int = PACE_WINDOW) -> tuple[float, int, int] | 
     rf = folders.RunFolder(p.folder)
     if not p.done or not rf.metrics_file.exists():
         return None
-    recs, now = rf.versions(), versions.record()
-    if not recs or versions.change(recs[-1], now) or recs[-1].get("cpu") != now["cpu"]:
+    (start, last), now = rf.last_host(), versions.record()
+    if last is None or versions.change(last, now) or last.get("cpu") != now["cpu"]:
         return None
     wall = rf.metrics().wall
-    g0 = max(int(recs[-1].get("from_generation", 0)), len(wall) - window)
+    g0 = max(start, len(wall) - window)
     if len(wall) <= g0:
         return None
     seconds = wall[-1] - (wall[g0 - 1] if g0 else 0.0)
