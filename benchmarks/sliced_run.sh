@@ -4,7 +4,8 @@
 # deterministic execution (DET, default all) is what can make them equal.
 #   bash benchmarks/sliced_run.sh OUTDIR      (BACKEND=warp GENS=6 STEPS=300 SLICE_MIN=0.5)
 set -u
-out=${1:-/tmp/sliced}; rm -rf "$out/whole" "$out/sliced"; mkdir -p "$out"
+out=$(realpath -m "${1:-/tmp/sliced}"); rm -rf "$out/whole" "$out/sliced" "$out"/*.log
+mkdir -p "$out"; cd "$(dirname "$0")/.."  # the repository root: the cpgjax it imports
 export PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}"
 backend=${BACKEND:-warp}
 args=(nominal --seeds 2 --generations "${GENS:-6}" --steps "${STEPS:-300}" --backend "$backend"
@@ -32,7 +33,11 @@ def rows(run):
 
 a, b = rows("whole"), rows("sliced")
 same = [x == y for x, y in zip(a, b)]
-print(f"{len(a)} and {len(b)} rows;", "identical" if len(a) == len(b) and all(same) else
-      f"differ: {same.count(False)} rows, first {a[same.index(False)] if False in same else '-'}")
+if len(a) != len(b):
+    print(f"{len(a)} and {len(b)} rows: the sliced run did not reach the end")
+elif all(same):
+    print(f"{len(a)} rows each: identical")
+else:
+    print(f"{len(a)} rows each: {same.count(False)} differ, the first {a[same.index(False)]}")
 EOF
 cat "$out/sliced.txt"

@@ -360,32 +360,47 @@ def body_comparisons(records: list[Record]) -> list[str]:
 
 
 def _last_host(r: Record) -> tuple[int, str]:
-    """The generation from which the host that trained ``r`` last took it over, and that
-    host's device (:meth:`cpgjax.folders.RunFolder.last_host`; its summary's where
-    unrecorded)."""
+    """The generation from which the host that trained ``r`` last took it over, and what
+    computed its physics there: the CPU for the C engine, else the accelerator
+    (:meth:`cpgjax.folders.RunFolder.last_host`; its summary's device where unrecorded)."""
     from cpgjax import folders
 
     g0, rec = folders.RunFolder(r.folder).last_host()
     if rec is None:
         return 0, r.summary.device if r.summary else "—"
+    if r.run.backend == "mujoco":
+        return g0, str(rec.get("cpu", "?"))
     return g0, str(rec.get("device", "?")).split(": ")[-1]
 
 
-def _steps_since(r: Record, g0: int) -> float:
-    """The env steps of all seeds of ``r`` after generation ``g0``."""
+def _steps_since(r: Record, g0: int, strategies=None) -> float:
+    """The env steps of all seeds of ``r`` (of ``strategies``; default all) after generation
+    ``g0``."""
     seeds = next(iter(r.best.values())).shape[0]
-    return sum(v[-1] - (v[g0 - 1] if g0 else 0) for v in r.env_steps.values()) * seeds
+    return seeds * sum(v[-1] - (v[g0 - 1] if g0 else 0) for k, v in r.env_steps.items()
+                       if strategies is None or k in strategies)  # fmt: skip
+
+
+def _together_steps(runs: list[Record], g0: int) -> float:
+    """The env steps simulated for ``runs`` after generation ``g0``, a member they share
+    (trained once, so with one curve) counted once."""
+    seen, total = set(), 0.0
+    for q in runs:
+        fresh = [k for k, b in q.best.items() if (k, b.tobytes()) not in seen]
+        seen.update((k, q.best[k].tobytes()) for k in fresh)
+        total += _steps_since(q, g0, fresh)
+    return total
 
 
 def speed_table(records: list[Record]) -> list[str]:
     """Each run's speed on the host that trained it last: its generations from there on,
-    and its program's env steps per second (the runs of one program share each physics
-    call, and so the wall times of metrics.csv)."""
+    and the env steps per second of the runs timed together with it (one program's runs
+    share each physics call, and so the wall times of metrics.csv)."""
     from cpgjax import morphologies
 
     lines = [
-        "| run | backend | device | generations timed | runs in its program | seeds | "
-        "episodes per generation | s per generation | env steps/s (its program) |",
+        "| run | backend | device | generations timed | runs timed together | seeds | "
+        "episodes per generation | s per generation | env steps/s (those runs) |",
         "|---|---|---|---|---|---|---|---|---|",
     ]
     ending = []
@@ -397,24 +412,26 @@ def speed_table(records: list[Record]) -> list[str]:
             continue
         seeds = next(iter(r.best.values())).shape[0]
         seconds = r.wall[-1] - (r.wall[g0 - 1] if g0 else 0.0)
-        program = [q for q in records
-                   if hosts[id(q)] == hosts[id(r)] and np.array_equal(q.wall, r.wall)]  # fmt: skip
-        rate = sum(_steps_since(q, g0) for q in program) / max(seconds, 1e-9)
+        together = [q for q in records
+                    if hosts[id(q)] == hosts[id(r)] and np.array_equal(q.wall, r.wall)]  # fmt: skip
+        rate = _together_steps(together, g0) / max(seconds, 1e-9)
         episodes = _steps_since(r, n - 1) / r.members[0].steps  # the last generation's
-        if morphologies.get(r.body).terminate_when_unhealthy and r.body not in ending:
+        if (r.run.backend == "mujoco" and morphologies.get(r.body).terminate_when_unhealthy
+                and r.body not in ending):  # fmt: skip
             ending.append(r.body)
-        cells = [f"`{r.label}`", r.run.backend, device, f"{g0 + 1}-{n}", len(program), seeds,
+        cells = [f"`{r.label}`", r.run.backend, device, f"{g0 + 1}-{n}", len(together), seeds,
                  f"{episodes:.0f}", f"{seconds / (n - g0):.2f}", f"{rate:,.0f}"]  # fmt: skip
         lines.append("| " + " | ".join(map(str, cells)) + " |")
     lines += [
         "",
         "Timed from metrics.csv's wall times (training, compiles included) over the "
-        "generations the last host trained.",
+        "generations the last host trained; runs timed together shared every one of those "
+        "generations' wall times (one program), a member they share counted once.",
     ]
     if ending:
         lines[-1] += (
-            f" Env steps count every episode at its full length, but the {' and '.join(ending)} "
-            "episodes end where the body falls, and MuJoCo simulates no further."
+            f" Env steps count every episode at its full length, but the C engine stops an "
+            f"episode of {' or '.join(ending)} where the body falls."
         )
     lines += [
         "",

@@ -182,8 +182,12 @@ def _elsewhere(root: Path, engine: str, name: str) -> str:
         rf = folders.RunFolder(other)
         if other.parent.name == engine or not rf.has_config():
             continue
-        done = rf.generations_done()
-        if rf.finished():
+        try:  # only a note: another engine's damaged folder stops nothing here
+            done, finished = rf.generations_done(), rf.finished()
+        except ValueError:  # io.BadFile included
+            found.append(f"{other.parent.name} unreadable")
+            continue
+        if finished:
             found.append(f"{other.parent.name} finished")
         elif done:
             found.append(f"{other.parent.name} at {done}")

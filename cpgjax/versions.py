@@ -144,8 +144,9 @@ def change(before: dict, after: dict) -> list[str]:
 
 def history_after_resume(history: list[dict], generation: int, where: str, echo=print) -> list:
     """The run's list of records (each with ``from_generation``) once it continues here at
-    ``generation``: the last one if nothing that changes the numbers changed, else one more,
-    and a line saying what changed."""
+    ``generation``: the last one if nothing changed, else one more, and a line saying what
+    changed where it can change the numbers (another CPU model alone is recorded silently:
+    it says which host trained which generations)."""
     now = {**record(), "from_generation": int(generation)}
     if not history:
         if generation > 0:
@@ -156,7 +157,8 @@ def history_after_resume(history: list[dict], generation: int, where: str, echo=
         return [now]
     diff = change(history[-1], now)
     if not diff:
-        return list(history)
+        same_host = history[-1].get("cpu", now["cpu"]) == now["cpu"]
+        return list(history) if same_host else [*history, now]
     echo(
         f"cpgjax: {where} continues at generation {generation} under other versions "
         f"({'; '.join(diff)}): a valid run, not a bit copy of an uninterrupted one"

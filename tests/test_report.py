@@ -195,27 +195,44 @@ def test_the_paper_comparisons_are_judged_on_other_bodies(finished):
 
 
 def test_speed_is_timed_on_the_last_host_and_per_program(finished, tmp_path):
-    """Two copies of a run share its wall times: one program of two runs, twice the env
-    steps in the same seconds; a third, on a host recorded from generation 1 on, is timed
-    on generation 2 alone."""
+    """Runs with the same wall times were timed together: a second run (other numbers) adds
+    its env steps, a copy (a shared member: the same curve) adds none; a run on a host
+    recorded from generation 1 on is timed on generation 2 alone."""
+    from cpgjax import folders
+
     runs = tmp_path / "runs"
-    for name in ("a", "b", "c"):
+    for name in ("a", "b", "copy", "c"):
         shutil.copytree(finished, runs / name)
+    metrics = folders.RunFolder(runs / "b").metrics_file
+    text = metrics.read_text().splitlines()
+    best = text[0].split(",").index("best")
+    rows = [text[0]] + [",".join(x if i != best else str(float(x) + 1) for i, x in
+                                 enumerate(line.split(","))) for line in text[1:]]  # fmt: skip
+    metrics.write_text("\n".join(rows) + "\n")
     path = runs / "c" / "summary.json"
     s = json.loads(path.read_text())
-    s["versions"] = [*s["versions"], dict(s["versions"][-1], device="gpu: H0", from_generation=1)]
+    s["versions"] = [*s["versions"], dict(s["versions"][-1], cpu="X", from_generation=1)]
     path.write_text(json.dumps(s))
-    a, b, c = report.discover([runs])
-    rows = {r.split(" | ")[0]: r.split(" | ") for r in report.speed_table([a, b, c])
-            if r.startswith("| `")}  # fmt: skip
+    a, b, copy, c = (
+        next(r for r in report.discover([runs]) if r.label == k) for k in ("a", "b", "copy", "c")
+    )
+
+    def table(*records) -> dict:
+        lines = report.speed_table(list(records))
+        return {x.split(" | ")[0][3:-1]: x.split(" | ") for x in lines if x.startswith("| `")}
 
     def number(cell: str) -> float:
         return float(cell.strip(" |").replace(",", ""))
 
     steps = sum(v[-1] for v in a.env_steps.values()) * 2  # two seeds
-    assert rows["| `a`"][2:6] == rows["| `b`"][2:6] == ["cpu", "1-2", "2", "2"]
-    assert number(rows["| `a`"][8]) == round(2 * steps / a.wall[-1])
-    assert rows["| `c`"][2:5] == ["H0", "2-2", "1"]
+    cpu = folders.RunFolder(runs / "a").last_host()[1]["cpu"]
+    two = table(a, b)
+    assert two["a"][2:6] == two["b"][2:6] == [cpu, "1-2", "2", "2"]
+    assert number(two["a"][8]) == round(2 * steps / a.wall[-1])
+    shared = table(a, copy)
+    assert shared["a"][4] == "2" and number(shared["a"][8]) == round(steps / a.wall[-1])
+    (row,) = table(c).values()
+    assert row[2:5] == ["X", "2-2", "1"]
     last = sum(v[-1] - v[0] for v in c.env_steps.values()) * 2
-    assert number(rows["| `c`"][7]) == round(c.wall[-1] - c.wall[0], 2)
-    assert number(rows["| `c`"][8]) == round(last / (c.wall[-1] - c.wall[0]))
+    assert number(row[7]) == round(c.wall[-1] - c.wall[0], 2)
+    assert number(row[8]) == round(last / (c.wall[-1] - c.wall[0]))

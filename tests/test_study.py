@@ -253,11 +253,10 @@ def test_list_names_a_run_started_on_another_engine(tmp_path, capsys):
     (p,) = study.plan(experiments.study("strategies"), tmp_path, "warp", "test", only={"nominal"})
     rf = folders.RunFolder(p.folder)
     rf.write_config(p.config)
-    committed = Path(__file__).parents[1] / "results/strategies/warp/nominal/metrics.csv"
-    lines = committed.read_text().splitlines()
-    rf.metrics_file.write_text(
-        "\n".join([lines[0], *(x for x in lines[1:] if int(x.split(",")[3]) <= 7)]) + "\n"
-    )
+    rows = [f"nominal,{m.strategy},{seed},{g},1.0,1.0,{1000 * g},{0.5 * g}"
+            for m in p.config.members for seed in range(10) for g in range(1, 8)]  # fmt: skip
+    head = "experiment,algorithm,seed,generation,best,mean,env_steps,wall_seconds"
+    rf.metrics_file.write_text("\n".join([head, *rows]) + "\n")
     assert study.main(["strategies", "--list", "--backend", "mujoco", "--only", "nominal",
                        "--out", str(tmp_path)]) == 0  # fmt: skip
     out = capsys.readouterr().out
@@ -266,3 +265,7 @@ def test_list_names_a_run_started_on_another_engine(tmp_path, capsys):
     (again,) = study.plan(experiments.study("strategies"), tmp_path, "warp", "test",
                           only={"nominal"})  # fmt: skip
     assert again.status == "unfinished at 7" and again.elsewhere == ""
+    rf.metrics_file.write_text("experiment,algorithm\nnominal")  # damaged: named, nothing stops
+    assert study.main(["strategies", "--list", "--backend", "mujoco", "--only", "nominal",
+                       "--out", str(tmp_path)]) == 0  # fmt: skip
+    assert "started on another engine (warp unreadable, in " in capsys.readouterr().out

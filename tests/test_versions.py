@@ -38,12 +38,20 @@ def test_change_names_what_can_change_the_numbers():
 
 
 def test_history_after_resume(monkeypatch):
-    now = {"python": "3.11.7", "mujoco": "4.1.0", "device": "cpu: cpu", "cpu_isa": "AVX2"}
+    now = {
+        "python": "3.11.7",
+        "mujoco": "4.1.0",
+        "device": "cpu: cpu",
+        "cpu": "C",
+        "cpu_isa": "AVX2",
+    }
     monkeypatch.setattr(versions, "record", lambda: dict(now))
     said = []
     first = versions.history_after_resume([], 0, "run", said.append)
     assert first == [{**now, "from_generation": 0}] and said == []
     assert versions.history_after_resume(first, 7, "run", said.append) == first and said == []
+    moved = versions.history_after_resume([{**now, "cpu": "Other"}], 9, "run", said.append)
+    assert moved == [{**now, "cpu": "Other"}, {**now, "from_generation": 9}] and said == []
     older = [{**now, "mujoco": "4.0.1", "from_generation": 0}]
     h = versions.history_after_resume(older, 410, "results/x", said.append)
     assert h == [*older, {**now, "from_generation": 410}]
