@@ -321,7 +321,8 @@ class RunFolder:
     def last_host(self) -> tuple[int, dict | None]:
         """``(generation, record)``: from which generation on the host that trained the run
         last trained it, and that host's ``versions.record()`` (a run records a new host where
-        anything that changes its numbers changed); ``(0, None)`` where unrecorded."""
+        anything that changes its numbers or the CPU model changed); ``(0, None)`` where
+        unrecorded."""
         recs = self.versions()
         return (int(recs[-1].get("from_generation", 0)), recs[-1]) if recs else (0, None)
 

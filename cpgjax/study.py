@@ -540,7 +540,10 @@ def own_pace(p: Planned, window: int = PACE_WINDOW) -> tuple[float, int, int] | 
     (start, last), now = rf.last_host(), versions.record()
     if last is None or versions.change(last, now) or last.get("cpu") != now["cpu"]:
         return None
-    wall = rf.metrics().wall
+    try:
+        wall = rf.metrics().wall
+    except ValueError:  # a damaged metrics.csv (io.BadFile): no pace, the plan goes on
+        return None
     g0 = max(start, len(wall) - window)
     if len(wall) <= g0:
         return None
