@@ -528,17 +528,17 @@ PACE_WINDOW = 20
 """Generations of a run's own metrics that ``--list`` reads its pace here from."""
 
 
-def own_pace(p: Planned, window: int = PACE_WINDOW) -> tuple[float, int, int] | None:
+def own_pace(p: Planned, here: dict, window: int = PACE_WINDOW) -> tuple[float, int, int] | None:
     """``(seconds a generation, first, last generation)`` of ``p``'s last ``window``
-    generations when the host that trained them is this one (the same record: versions,
-    device, ISA, CPU model), from its metrics.csv's wall times; else None."""
+    generations when the host that trained them is ``here`` (a :func:`versions.record`,
+    :func:`versions.same_host`), from its metrics.csv's wall times; else None."""
     from cpgjax import folders, versions
 
     rf = folders.RunFolder(p.folder)
     if not p.done or not rf.metrics_file.exists():
         return None
-    (start, last), now = rf.last_host(), versions.record()
-    if last is None or versions.change(last, now) or last.get("cpu") != now["cpu"]:
+    start, last = rf.last_host()
+    if last is None or not versions.same_host(last, here):
         return None
     try:
         wall = rf.metrics().wall
@@ -555,6 +555,8 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
     """The table of ``--list``: every run with its study, engine, status and size, then the
     env steps and projected time per engine (and ``engines``'s) and where its figure comes
     from."""
+    from cpgjax import versions
+
     per_run, per_engine = projections(planned, rates, engines)
     w = max([28, *(len(p.run.name) for p in planned)])  # the run column
     echo(f"{'study':11} {'run':{w}} {'engine':7} {'status':26} {'env steps left':>15} "
@@ -572,8 +574,9 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
             trained = ", ".join(f"{p.config.members[i].strategy} with {w}"
                                 for i, w in zip(p.shared, p.shared_with, strict=True))  # fmt: skip
             echo(f"  {p.study}/{p.run.name}: {trained} (the same computation, trained once)")
+    here = versions.record() if any(p.to_train and p.done for p in planned) else {}
     for p in planned:
-        pace = own_pace(p) if p.to_train else None
+        pace = own_pace(p, here) if p.to_train else None
         if pace is not None:
             sec, first, last = pace
             left = max(m.generations for m in p.config.members) - p.done

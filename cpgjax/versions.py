@@ -142,11 +142,19 @@ def change(before: dict, after: dict) -> list[str]:
     return out
 
 
+def same_host(before: dict, after: dict) -> bool:
+    """Whether two records name one host: nothing that can change the numbers differs
+    (:func:`change`) and the CPU model is the same; a record without a CPU model is
+    another host (nothing says it was this one)."""
+    cpu = before.get("cpu")
+    return not change(before, after) and cpu is not None and cpu == after.get("cpu")
+
+
 def history_after_resume(history: list[dict], generation: int, where: str, echo=print) -> list:
     """The run's list of records (each with ``from_generation``) once it continues here at
     ``generation``: the last one if nothing changed, else one more, and a line saying what
-    changed where it can change the numbers (another CPU model alone is recorded silently:
-    it says which host trained which generations)."""
+    changed where it can change the numbers (another CPU model alone, or a record without
+    one, is recorded silently: it says which host trained which generations)."""
     now = {**record(), "from_generation": int(generation)}
     if not history:
         if generation > 0:
@@ -155,10 +163,11 @@ def history_after_resume(history: list[dict], generation: int, where: str, echo=
                 f"generations; continuing under {short(now)}"
             )
         return [now]
+    if same_host(history[-1], now):
+        return list(history)
     diff = change(history[-1], now)
     if not diff:
-        same_host = history[-1].get("cpu", now["cpu"]) == now["cpu"]
-        return list(history) if same_host else [*history, now]
+        return [*history, now]
     echo(
         f"cpgjax: {where} continues at generation {generation} under other versions "
         f"({'; '.join(diff)}): a valid run, not a bit copy of an uninterrupted one"

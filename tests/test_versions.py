@@ -52,6 +52,10 @@ def test_history_after_resume(monkeypatch):
     assert versions.history_after_resume(first, 7, "run", said.append) == first and said == []
     moved = versions.history_after_resume([{**now, "cpu": "Other"}], 9, "run", said.append)
     assert moved == [{**now, "cpu": "Other"}, {**now, "from_generation": 9}] and said == []
+    no_cpu = {k: v for k, v in now.items() if k != "cpu"}  # nothing says it was this host
+    assert versions.same_host(now, now) and not versions.same_host(no_cpu, now)
+    h = versions.history_after_resume([no_cpu], 5, "run", said.append)
+    assert h == [no_cpu, {**now, "from_generation": 5}] and said == []
     older = [{**now, "mujoco": "4.0.1", "from_generation": 0}]
     h = versions.history_after_resume(older, 410, "results/x", said.append)
     assert h == [*older, {**now, "from_generation": 410}]
