@@ -617,6 +617,7 @@ def _main(args: argparse.Namespace) -> int:
     from cpgjax import cli, physics
     from cpgjax import config as config_lib
 
+    pin_to_cores()
     _check(args)
     names = study_names(args.study)
     studies = [experiments.study(n) for n in names]
@@ -694,6 +695,33 @@ def _gpu_engine(args) -> str | None:
     return gpu[0]
 
 
+CORES_ENV = "CPGJAX_CORES"
+"""The cores (``0,1``) :func:`train_split` gives each engine's program; read at its start."""
+
+
+def pin_to_cores() -> None:
+    """Pin this process, every thread it has already started, to ``CPGJAX_CORES`` when set.
+
+    :func:`train_split` names each child's cores this way rather than with ``preexec_fn``:
+    code run between fork and exec in a parent whose JAX threads run can deadlock."""
+    import os
+
+    value = os.environ.get(CORES_ENV)
+    if not value:
+        return
+    allowed = sorted(os.sched_getaffinity(0))
+    try:
+        cores = {int(c) for c in value.split(",")}
+    except ValueError:
+        cores = set()
+    if not cores or not cores <= set(allowed):
+        raise ValueError(f"{CORES_ENV}={value!r}: allowed: core numbers among "
+                         f"{','.join(map(str, allowed))}, separated by commas")  # fmt: skip
+    tasks = Path("/proc/self/task")
+    for tid in sorted(int(t) for t in os.listdir(tasks)) if tasks.is_dir() else [0]:
+        os.sched_setaffinity(tid, cores)
+
+
 def _split_threads() -> tuple[int, int]:
     """``(cores for the GPU engine's program, threads for the C engine)`` on this host: the
     GPU's program feeds one device and needs few cores; the rest run the C engine."""
@@ -733,8 +761,8 @@ def train_split(args, planned: list[Planned], gpu: str) -> int:
             if v is not None:
                 cmd += ["--" + flag.replace("_", "-"), str(v)]
         cmd += cli.argv(cli.given(args))  # the tree's flags, as given
-        env = dict(os.environ)
         mine_cores = cores[:gpu_cores] if engine == gpu else cores[gpu_cores:] or cores
+        env = dict(os.environ, **{CORES_ENV: ",".join(map(str, mine_cores))})
         if engine == "mujoco":
             env.update(JAX_PLATFORMS="cpu", CPGJAX_THREADS=str(c_threads))
         print(f"cpgjax.study: {engine}: {len(mine)} run(s) on cores {mine_cores[0]}-"
@@ -742,7 +770,6 @@ def train_split(args, planned: list[Planned], gpu: str) -> int:
         children[engine] = subprocess.Popen(
             cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
             start_new_session=True,  # a Ctrl-C reaches them once, through this program
-            preexec_fn=lambda c=tuple(mine_cores): os.sched_setaffinity(0, c),
         )  # fmt: skip
 
     def echo(engine, stream) -> None:

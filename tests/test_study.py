@@ -119,6 +119,35 @@ def test_study_list_and_refusals(tmp_path, capsys):
         assert words in err and len(err.splitlines()) == 1, err
 
 
+def test_a_split_child_pins_every_thread_to_its_cores(tmp_path, monkeypatch, capsys):
+    """train_split names each program's cores in CPGJAX_CORES (no code between fork and
+    exec); the program pins every thread it has to them, and a bad value is refused."""
+    import os
+    import threading
+
+    before = os.sched_getaffinity(0)
+    first = min(before)
+    started = threading.Event()
+    worker = threading.Thread(target=started.wait, daemon=True)  # a thread begun before
+    worker.start()
+    try:
+        monkeypatch.setenv(study.CORES_ENV, str(first))
+        study.pin_to_cores()
+        assert os.sched_getaffinity(0) == {first} == os.sched_getaffinity(worker.native_id)
+    finally:
+        started.set()
+        os.sched_setaffinity(0, before)
+    for bad in ("x", "99999", ""):
+        monkeypatch.setenv(study.CORES_ENV, bad)
+        if not bad:  # unset or empty: nothing to pin
+            study.pin_to_cores()
+            continue
+        assert study.main(["noise", "--list", "--out", str(tmp_path)]) == 2
+        err = capsys.readouterr().err.strip()
+        assert f"CPGJAX_CORES={bad!r}: allowed: core numbers among" in err, err
+    assert os.sched_getaffinity(0) == before
+
+
 def test_the_campaign_trains_identical_runs_once(tmp_path, capsys):
     assert study.study_names("all") == ["paper", "strategies", "bodies", "readings", "noise"]
     assert study.study_names("noise,paper,noise") == ["noise", "paper"]
