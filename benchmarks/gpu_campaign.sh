@@ -8,8 +8,8 @@
 # GPU_STUDY for what is left.
 #   bash benchmarks/gpu_campaign.sh PHASE OUTDIR
 # Studies live in /tmp/host_results on the host while it stays warm (copied from the tree's
-# results/ the first time); every call copies them to OUTDIR/results: put that back under
-# results/ and commit it after every call.  MIN: each program's budget in minutes.
+# results/ the first time); every call brings them back as OUTDIR/results.tar.xz.part*: put
+# them back under results/ and commit them after every call.  MIN: each program's budget in minutes.
 set -u
 phase=$1; out=${2:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=egl
@@ -73,4 +73,6 @@ if [ -n "${cpu:-}" ]; then
   wait "$cpu"
   echo "cpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/cpu_study.log"
 fi
-tar -cf "$out/results.tar" -C "$hr" .  # one file: a deep folder does not come back
+# one archive (a deep folder does not come back), in parts under the 16 MiB a file may bring:
+# cat OUTDIR/results.tar.xz.part* | tar -xJ -C DIR
+XZ_OPT=-T0 tar -cJ -C "$hr" . | split -b 15m -d - "$out/results.tar.xz.part"
