@@ -2,7 +2,8 @@
 # A run sliced by its budget and resumed, against the same run uninterrupted, on one engine:
 # every metrics.csv number but the wall time compared exactly.  On a GPU, MuJoCo Warp's
 # deterministic execution (DET, default all) is what can make them equal.
-#   bash benchmarks/sliced_run.sh OUTDIR      (BACKEND=warp GENS=6 STEPS=300 SLICE_MIN=0.5)
+#   bash benchmarks/sliced_run.sh OUTDIR      (BACKEND=warp GENS=6 STEPS=300 SLICE_MIN=0.01)
+# The budget is checked after each chunk (of one generation): slices 1-3 train one each.
 set -u
 out=$(realpath -m "${1:-/tmp/sliced}"); rm -rf "$out/whole" "$out/sliced" "$out"/*.log
 mkdir -p "$out"; cd "$(dirname "$0")/.."  # the repository root: the cpgjax it imports
@@ -14,7 +15,7 @@ args=(nominal --seeds 2 --generations "${GENS:-6}" --steps "${STEPS:-300}" --bac
 python3 -m cpgjax.run "${args[@]}" --out "$out/whole" > "$out/whole.log" 2>&1
 echo "uninterrupted: exit $?" > "$out/sliced.txt"
 for slice in 1 2 3 4; do  # budgeted slices (exit 3 each), then one to the end
-  budget=(--budget-minutes "${SLICE_MIN:-0.5}"); [ "$slice" = 4 ] && budget=()
+  budget=(--budget-minutes "${SLICE_MIN:-0.01}"); [ "$slice" = 4 ] && budget=()
   resume=(--resume); [ "$slice" = 1 ] && resume=()
   python3 -m cpgjax.run "${args[@]}" --out "$out/sliced" "${resume[@]}" "${budget[@]}" \
     >> "$out/sliced.log" 2>&1
