@@ -24,7 +24,12 @@ import numpy as np
 WARP_CALL_S = 1.93e-3
 WARP_WORLD_S = 1.72e-7
 """MuJoCo Warp on one GPU: seconds per env step of a batch, ``WARP_CALL_S + WARP_WORLD_S *
-worlds`` (one H200, 100-step episodes of Half Cheetah, deterministic off)."""
+worlds`` (one H200, 100-step episodes of Half Cheetah, deterministic off).  Against training
+(benchmarks/README.md, "Studies on one GPU host"): on the H200, 2,600 worlds trained at the
+model's 2.4 s a generation in their fast stretches; on one H100, 5,000 worlds at 4.9 s
+against its 2.8, and stretches of 50 generations ran 4x slower again (not yet explained),
+so a projection for warp is a lower bound; a run's own pace on the same host, printed
+beside it by ``--list``, is the better guide."""
 
 C_TRAINING_SHARE = 0.85
 """The training rate over the probe's physics rate (the rest of the wall time: the
