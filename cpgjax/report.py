@@ -151,18 +151,42 @@ def _one_run(claim, x: dict, fmt: str) -> list[str]:
     return [span, f"{o['as_claimed']} of {o['of']} {what}", o["verdict"]]
 
 
-def _judged(claim, r: Record, authors: float | None = None) -> dict | None:
+def _judged(claim, r: Record, authors: float | None = None, lender: Record | None = None
+            ) -> dict | None:  # fmt: skip
     """:func:`cpgjax.claims.judge` on run ``r`` (undecided while the run is unfinished: a
-    claim is about the finished run)."""
-    x = claims.judge(claim, r.measure(claim), authors=authors)
-    if x is not None and r.summary is None:
+    claim is about the finished run), with the claim's B strategy from ``lender`` if given
+    (:func:`_lender`)."""
+    found = r.measure(claim)
+    if lender is not None and claim.b in (theirs := lender.measure(claim)):
+        found[claim.b] = theirs[claim.b]
+    x = claims.judge(claim, found, authors=authors)
+    if x is not None and (r.summary is None or (lender is not None and lender.summary is None)):
         x["verdict"] = x["one_run"]["verdict"] = "undecided (unfinished)"
     return x
 
 
-def _claim_cells(claim, what: str, r: Record, x: dict, fmt: str) -> list:
+def _lender(claim, r: Record, records: list[Record]) -> Record | None:
+    """For a run without the claim's B strategy, the run that trains B as ``r`` would: on
+    the same engine, seeds, experiment, body, episode, generations, CPG sets, noise,
+    reading and network (the study trains such a member once, so a reading that changes
+    the EA alone, like the authors' fixed-centre mutation, has no PI^BB of its own)."""
+    if not claim.b or claim.b in r.best:
+        return None
+
+    def key(rec: Record, m) -> tuple:
+        fields = ("experiment", "body", "steps", "generations", "cpg_sets", "noise_sigma",
+                  "protocol", "network")  # fmt: skip
+        return rec.run.backend, rec.run.seeds, rec.run.seed, *(getattr(m, f) for f in fields)
+
+    want = {key(r, m) for m in r.members}
+    return next((o for o in records if o is not r and claim.b in o.best and any(
+        m.strategy == claim.b and key(o, m) in want for m in o.members)), None)  # fmt: skip
+
+
+def _claim_cells(claim, what: str, r: Record, x: dict, fmt: str, lender=None) -> list:
     """A claim row's cells from its figure to its one-run verdict."""
-    return [claim.figure, what, r.reading, x["n"], _ci(x["a"], fmt), _ci(x["b"], fmt),
+    reading = r.reading + (f" ({claim.b} from `{lender.label}`)" if lender else "")
+    return [claim.figure, what, reading, x["n"], _ci(x["a"], fmt), _ci(x["b"], fmt),
             _ci(x["diff"], fmt), x["verdict"], *_one_run(claim, x, fmt)]  # fmt: skip
 
 
@@ -175,9 +199,14 @@ def claims_table(records: list[Record]) -> list[str]:
     ]
     for c in claims.CLAIMS:
         value, text = claims.AUTHORS.get((c.experiment, c.a), (None, "—"))
-        if c.b:  # both of the authors' runs, where both are logged
+        if c.b:  # both of the authors' runs where both are logged, else the one that is
             other = claims.AUTHORS.get((c.experiment, c.b))
-            value, text = None, f"{text} against {other[1]}" if other and value else "—"
+            names = {"ea": "EA", "pibb": "PI^BB"}
+            value, text = None, (
+                f"{text} against {other[1]}" if other and value else
+                f"{names.get(c.a, c.a)} {text}" if value else
+                f"{names.get(c.b, c.b)} {other[1]}" if other else "—"
+            )  # fmt: skip
         if c.measure != "reward":
             value, text = None, "—"  # the authors' logs hold rewards only
         fmt = ".0f" if c.measure == "reward" else ".2f"
@@ -185,16 +214,17 @@ def claims_table(records: list[Record]) -> list[str]:
         rows = []
         for r in records:
             if r.experiment == c.experiment and r.body == "half_cheetah":
-                x = _judged(c, r, authors=value)
-                rows += [(r, x)] if x is not None else []
+                lender = _lender(c, r, records)
+                x = _judged(c, r, authors=value, lender=lender)
+                rows += [(r, x, lender)] if x is not None else []
         if not rows:
             lines.append(
                 f"| {c.figure} | {what} | no run yet | 0 | | | | undecided | | | | {text} |"
             )
-        for r, x in rows:
+        for r, x, lender in rows:
             inside = x["one_run"]["authors_inside"]
             mark = text if inside is None else f"{text}, {'inside' if inside else 'outside'}"
-            cells = [*_claim_cells(c, what, r, x, fmt), mark]
+            cells = [*_claim_cells(c, what, r, x, fmt, lender), mark]
             lines.append("| " + " | ".join(map(str, cells)) + " |")
     return lines
 

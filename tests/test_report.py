@@ -114,6 +114,7 @@ def test_report_decides_each_claim_of_a_run(finished, tmp_path):
     assert "m/s" in cells[1] and "." in cells[4] and cells[9].endswith("of 2 seeds")
     assert "| 1140 against 51 (−39 at epoch 150) |" in md  # both authors' runs
     assert "| 5a | EA (fixed centres) below PI^BB | no run yet | 0 |" in md
+    assert "| undecided | | | | EA 558 (20 % / σ 0.02 mutation) |" in md  # PI^BB's: not logged
     assert (tmp_path / "rep" / "fig7_alternating_noisy.png").read_bytes()[:4] == b"\x89PNG"
 
 
@@ -168,6 +169,24 @@ def test_the_same_run_on_two_engines_is_compared(finished, tmp_path):
     metrics.write_text("\n".join(moved) + "\n")
     rows = [x for x in report.engines_table(report.discover([runs])) if x.startswith("| `")]
     assert all(r.endswith("| differ |") for r in rows), rows
+
+
+def test_a_reading_of_the_ea_alone_is_judged_against_the_pibb_trained_for_it(finished):
+    """An EA-only run (a reading that changes the EA alone) takes PI^BB from the run that
+    trains it the same way, and says so; with another reading there is none to take."""
+    (r,) = report.discover([finished.parent])
+    (ea,) = [m for m in r.members if m.strategy == "ea"]
+    alone = dataclasses.replace(r, label="ea_alone", members=(ea,),
+                                best={"ea": r.best["ea"] + 1000})  # fmt: skip
+    (claim,) = [c for c in claims.CLAIMS if c.text == "EA beats PI^BB under noise"]
+    (row,) = [x for x in report.claims_table([alone, r]) if "`ea_alone`" in x and "beats" in x]
+    x = claims.judge(claim, {"ea": alone.final("ea"), "pibb": r.final("pibb")})
+    assert "(pibb from `alternating_noisy`)" in row and f"| {report._ci(x['diff'])} |" in row
+    other = dataclasses.replace(
+        ea, protocol=dataclasses.replace(ea.protocol, selection="proportional")
+    )
+    assert report._lender(claim, dataclasses.replace(alone, members=(other,)), [alone, r]) is None
+    assert not any("`ea_alone`" in x for x in report.claims_table([alone]) if "| 7 | EA beats" in x)
 
 
 def test_the_gait_shown_is_the_paper_run_or_the_best_finished_one(finished):
