@@ -327,7 +327,9 @@ def c_rates(planned: list[Planned], threads: int | None = None) -> dict:
 
 def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=None,
           checkpoint_every=None, echo=print) -> int:  # fmt: skip
-    """Train every unfinished planned run: one program per body and episode length.
+    """Train every unfinished planned run: one program per body, episode length, engine and
+    seed count, one after another in the plan's order (a budget that stops one names the runs
+    of later programs, not begun).
 
     Returns the number of runs finished by this call; raises
     :class:`cpgjax.runner.Interrupted` when the budget or a signal stops it (checkpoints
@@ -342,11 +344,18 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
     for p in todo:  # the members of a program share their seeds
         m = p.config.members[0]
         programs.setdefault((m.body, m.steps, m.backend, p.config.seeds), []).append(p)
-    for (body, steps, _, _), group in programs.items():
+    groups = list(programs.values())
+
+    def not_begun(i: int) -> str:  # programs train one after another: who waits
+        return f"{sum(map(len, groups[i:]))} run(s) of {len(groups) - i} program(s) not begun"
+
+    for i, ((body, steps, _, seeds), group) in enumerate(programs.items()):
         interrupts.check()
         if deadline is not None and time.monotonic() > deadline:
-            raise runner.Interrupted("the budget is spent; continue with the same command")
-        echo(f"cpgjax.study: {body}, {steps}-step episodes: {len(group)} run(s) in one program")
+            raise runner.Interrupted(f"the budget is spent ({not_begun(i)}); continue with "
+                                     "the same command")  # fmt: skip
+        echo(f"cpgjax.study: {body}, {steps}-step episodes, {seeds} seeds: {len(group)} run(s) "
+             f"in one program ({i + 1} of {len(groups)}, one after another)")  # fmt: skip
         ex = group[0].config.execution
         ex = dataclasses.replace(
             ex, **{k: v for k, v in (("chunk", chunk), ("checkpoint_every", checkpoint_every)) if v}
@@ -392,6 +401,10 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
                 else None,
                 on_finished=done,
             )
+        except runner.Interrupted as e:
+            if i + 1 < len(groups):
+                raise runner.Interrupted(f"{e}; {not_begun(i + 1)}", e.signal) from None
+            raise
         finally:
             for lock in locks:
                 lock.release()

@@ -87,6 +87,26 @@ def test_a_study_stopped_by_its_budget_resumes_to_the_uninterrupted_numbers(tmp_
     assert (cut / root / "paper" / "metrics.csv").read_bytes() == before
 
 
+def test_a_budget_that_stops_a_program_names_the_programs_that_wait(tmp_path, monkeypatch):
+    """Runs of other seed counts train as another program, after the first: a budget that
+    stops the first says how many runs have not begun."""
+    planned = study.plan(experiments.study("noise"), tmp_path, "mujoco", "test",
+                         only={"paper", "authors_pibb_30_seeds"})  # fmt: skip
+    assert sorted(p.config.seeds for p in planned) == [10, 30]
+
+    def stopped(parts, seeds, **kw):
+        raise runner.Interrupted("interrupted at generation 0 of 500 (budget); checkpoint saved")
+
+    monkeypatch.setattr(runner, "run_parts", stopped)
+    lines = []
+    with pytest.raises(
+        runner.Interrupted, match="saved; 1 run\\(s\\) of 1 program\\(s\\) not begun$"
+    ):
+        study.train(planned, budget_minutes=5, echo=lines.append)
+    assert lines == ["cpgjax.study: half_cheetah, 1000-step episodes, 10 seeds: 1 run(s) in one "
+                     "program (1 of 2, one after another)"]  # fmt: skip
+
+
 def test_study_list_and_refusals(tmp_path, capsys):
     assert study.main(["noise", "--list", "--out", str(tmp_path)]) == 0
     text = capsys.readouterr().out
