@@ -166,26 +166,49 @@ def _judged(claim, r: Record, authors: float | None = None, lender: Record | Non
 
 
 def _lender(claim, r: Record, records: list[Record]) -> Record | None:
-    """For a run without the claim's B strategy, the run that trains B as ``r`` would: on
-    the same engine, seeds, experiment, body, episode, generations, CPG sets, noise,
-    reading and network (the study trains such a member once, so a reading that changes
-    the EA alone, like the authors' fixed-centre mutation, has no PI^BB of its own)."""
+    """For a run without the claim's B strategy, the run that trains B as ``r`` would (the
+    same essence, :func:`cpgjax.trainer.essence`, of B with its default settings on ``r``'s
+    experiment, body, episode, generations, CPG sets, noise, reading and engine; the same
+    seeds and window), finished first, then of the same experiment, then furthest along:
+    a study trains such a member once, so a reading that changes the EA alone, like the
+    authors' fixed-centre mutation, has no PI^BB of its own."""
     if not claim.b or claim.b in r.best:
         return None
+    from cpgjax import trainer
+    from cpgjax.algorithms import registry
 
-    def key(rec: Record, m) -> tuple:
-        fields = ("experiment", "body", "steps", "generations", "cpg_sets", "noise_sigma",
-                  "protocol", "network")  # fmt: skip
-        return rec.run.backend, rec.run.seeds, rec.run.seed, *(getattr(m, f) for f in fields)
+    b = registry.get(claim.b)
+    wanted = {
+        trainer.essence(
+            dataclasses.replace(
+                m,
+                strategy=b.name,
+                settings=b.settings(),
+                learn_centres=m.learn_centres and b.learns_centres,  # where B learns them
+            )
+        )
+        for m in r.members
+    }
 
-    want = {key(r, m) for m in r.members}
-    return next((o for o in records if o is not r and claim.b in o.best and any(
-        m.strategy == claim.b and key(o, m) in want for m in o.members)), None)  # fmt: skip
+    def same_run(o: Record) -> bool:
+        return (o.run.seeds, o.run.seed, o.window) == (r.run.seeds, r.run.seed, r.window)
+
+    found = [o for o in records if o is not r and claim.b in o.best and same_run(o) and any(
+        m.strategy == claim.b and trainer.essence(m) in wanted for m in o.members)]  # fmt: skip
+    return max(found, default=None, key=lambda o: (
+        o.summary is not None, o.experiment == r.experiment, o.best[claim.b].shape[1]))  # fmt: skip
+
+
+NAMES = {"ea": "EA", "pibb": "PI^BB"}
+"""How the tables name the paper's two strategies."""
 
 
 def _claim_cells(claim, what: str, r: Record, x: dict, fmt: str, lender=None) -> list:
     """A claim row's cells from its figure to its one-run verdict."""
-    reading = r.reading + (f" ({claim.b} from `{lender.label}`)" if lender else "")
+    reading = r.reading
+    if lender is not None:
+        at = "" if lender.summary else f", at {lender.best[claim.b].shape[1]}"
+        reading += f" ({NAMES.get(claim.b, claim.b)} from `{lender.label}`{at})"
     return [claim.figure, what, reading, x["n"], _ci(x["a"], fmt), _ci(x["b"], fmt),
             _ci(x["diff"], fmt), x["verdict"], *_one_run(claim, x, fmt)]  # fmt: skip
 
@@ -201,11 +224,10 @@ def claims_table(records: list[Record]) -> list[str]:
         value, text = claims.AUTHORS.get((c.experiment, c.a), (None, "—"))
         if c.b:  # both of the authors' runs where both are logged, else the one that is
             other = claims.AUTHORS.get((c.experiment, c.b))
-            names = {"ea": "EA", "pibb": "PI^BB"}
             value, text = None, (
                 f"{text} against {other[1]}" if other and value else
-                f"{names.get(c.a, c.a)} {text}" if value else
-                f"{names.get(c.b, c.b)} {other[1]}" if other else "—"
+                f"{NAMES.get(c.a, c.a)} {text}" if value else
+                f"{NAMES.get(c.b, c.b)} {other[1]}" if other else "—"
             )  # fmt: skip
         if c.measure != "reward":
             value, text = None, "—"  # the authors' logs hold rewards only

@@ -173,7 +173,8 @@ def test_the_same_run_on_two_engines_is_compared(finished, tmp_path):
 
 def test_a_reading_of_the_ea_alone_is_judged_against_the_pibb_trained_for_it(finished):
     """An EA-only run (a reading that changes the EA alone) takes PI^BB from the run that
-    trains it the same way, and says so; with another reading there is none to take."""
+    trains it the same way, and says so; a switch PI^BB reads, other seeds or another
+    engine leave none to take."""
     (r,) = report.discover([finished.parent])
     (ea,) = [m for m in r.members if m.strategy == "ea"]
     alone = dataclasses.replace(r, label="ea_alone", members=(ea,),
@@ -181,11 +182,19 @@ def test_a_reading_of_the_ea_alone_is_judged_against_the_pibb_trained_for_it(fin
     (claim,) = [c for c in claims.CLAIMS if c.text == "EA beats PI^BB under noise"]
     (row,) = [x for x in report.claims_table([alone, r]) if "`ea_alone`" in x and "beats" in x]
     x = claims.judge(claim, {"ea": alone.final("ea"), "pibb": r.final("pibb")})
-    assert "(pibb from `alternating_noisy`)" in row and f"| {report._ci(x['diff'])} |" in row
-    other = dataclasses.replace(
-        ea, protocol=dataclasses.replace(ea.protocol, selection="proportional")
-    )
-    assert report._lender(claim, dataclasses.replace(alone, members=(other,)), [alone, r]) is None
+    assert "(PI^BB from `alternating_noisy`)" in row and f"| {report._ci(x['diff'])} |" in row
+
+    def lender(**change):
+        m = dataclasses.replace(ea, **change.pop("member", {}))
+        return report._lender(claim, dataclasses.replace(alone, members=(m,), **change), [r])
+
+    def reading(**switch):
+        return {"protocol": dataclasses.replace(ea.protocol, **switch)}
+
+    assert lender(member=reading(selection="proportional")) is r  # the EA's own switch
+    assert lender(member=reading(noise="state")) is None  # one PI^BB reads
+    assert lender(member={"backend": "warp"}) is None
+    assert lender(run=dataclasses.replace(r.run, seeds=3)) is None
     assert not any("`ea_alone`" in x for x in report.claims_table([alone]) if "| 7 | EA beats" in x)
 
 
