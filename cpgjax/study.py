@@ -329,7 +329,7 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
           checkpoint_every=None, echo=print) -> int:  # fmt: skip
     """Train every unfinished planned run: one program per body, episode length, engine and
     seed count, one after another in the plan's order (a budget that stops one names the runs
-    of later programs, not begun).
+    of later programs, waiting their turn).
 
     Returns the number of runs finished by this call; raises
     :class:`cpgjax.runner.Interrupted` when the budget or a signal stops it (checkpoints
@@ -347,7 +347,8 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
     groups = list(programs.values())
 
     def not_begun(i: int) -> str:  # programs train one after another: who waits
-        return f"{sum(map(len, groups[i:]))} run(s) of {len(groups) - i} program(s) not begun"
+        return (f"{sum(map(len, groups[i:]))} run(s) of {len(groups) - i} program(s) waiting "
+                "their turn")  # fmt: skip
 
     for i, ((body, steps, _, seeds), group) in enumerate(programs.items()):
         interrupts.check()
@@ -732,7 +733,10 @@ def pin_to_cores() -> None:
                          f"{','.join(map(str, allowed))}, separated by commas")  # fmt: skip
     tasks = Path("/proc/self/task")
     for tid in sorted(int(t) for t in os.listdir(tasks)) if tasks.is_dir() else [0]:
-        os.sched_setaffinity(tid, cores)
+        try:
+            os.sched_setaffinity(tid, cores)
+        except ProcessLookupError:  # a thread that ended meanwhile
+            pass
 
 
 def _split_threads() -> tuple[int, int]:
@@ -776,6 +780,7 @@ def train_split(args, planned: list[Planned], gpu: str) -> int:
         cmd += cli.argv(cli.given(args))  # the tree's flags, as given
         mine_cores = cores[:gpu_cores] if engine == gpu else cores[gpu_cores:] or cores
         env = dict(os.environ, **{CORES_ENV: ",".join(map(str, mine_cores))})
+        env.setdefault("OPENBLAS_NUM_THREADS", str(len(mine_cores)))  # sized at numpy's import
         if engine == "mujoco":
             env.update(JAX_PLATFORMS="cpu", CPGJAX_THREADS=str(c_threads))
         print(f"cpgjax.study: {engine}: {len(mine)} run(s) on cores {mine_cores[0]}-"

@@ -89,7 +89,7 @@ def test_a_study_stopped_by_its_budget_resumes_to_the_uninterrupted_numbers(tmp_
 
 def test_a_budget_that_stops_a_program_names_the_programs_that_wait(tmp_path, monkeypatch):
     """Runs of other seed counts train as another program, after the first: a budget that
-    stops the first says how many runs have not begun."""
+    stops the first says how many runs wait their turn."""
     planned = study.plan(experiments.study("noise"), tmp_path, "mujoco", "test",
                          only={"paper", "authors_pibb_30_seeds"})  # fmt: skip
     assert sorted(p.config.seeds for p in planned) == [10, 30]
@@ -100,7 +100,7 @@ def test_a_budget_that_stops_a_program_names_the_programs_that_wait(tmp_path, mo
     monkeypatch.setattr(runner, "run_parts", stopped)
     lines = []
     with pytest.raises(
-        runner.Interrupted, match="saved; 1 run\\(s\\) of 1 program\\(s\\) not begun$"
+        runner.Interrupted, match="saved; 1 run\\(s\\) of 1 program\\(s\\) waiting their turn$"
     ):
         study.train(planned, budget_minutes=5, echo=lines.append)
     assert lines == ["cpgjax.study: half_cheetah, 1000-step episodes, 10 seeds: 1 run(s) in one "
@@ -141,31 +141,46 @@ def test_study_list_and_refusals(tmp_path, capsys):
 
 def test_a_split_child_pins_every_thread_to_its_cores(tmp_path, monkeypatch, capsys):
     """train_split names each program's cores in CPGJAX_CORES (no code between fork and
-    exec); the program pins every thread it has to them, and a bad value is refused."""
+    exec), the GPU engine's first and the C engine's the rest; the program pins every
+    thread it has to them (in a child: this process keeps its cores), a bad value refused."""
     import os
-    import threading
+    import subprocess
+    import sys
 
-    before = os.sched_getaffinity(0)
-    first = min(before)
-    started = threading.Event()
-    worker = threading.Thread(target=started.wait, daemon=True)  # a thread begun before
-    worker.start()
-    try:
-        monkeypatch.setenv(study.CORES_ENV, str(first))
-        study.pin_to_cores()
-        assert os.sched_getaffinity(0) == {first} == os.sched_getaffinity(worker.native_id)
-    finally:
-        started.set()
-        os.sched_setaffinity(0, before)
-    for bad in ("x", "99999", ""):
+    cores = sorted(os.sched_getaffinity(0))
+    code = ("import os, threading; from cpgjax import study; e = threading.Event(); "
+            "t = threading.Thread(target=e.wait); t.start(); study.pin_to_cores(); "
+            "print(sorted(os.sched_getaffinity(0)), sorted(os.sched_getaffinity(t.native_id)));"
+            " e.set()")  # fmt: skip
+    env = dict(os.environ, **{study.CORES_ENV: str(cores[-1])})
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, check=True).stdout  # fmt: skip
+    assert out.split("] [") == [f"[{cores[-1]}", f"{cores[-1]}]\n"]
+    for bad in ("x", "99999"):
         monkeypatch.setenv(study.CORES_ENV, bad)
-        if not bad:  # unset or empty: nothing to pin
-            study.pin_to_cores()
-            continue
         assert study.main(["noise", "--list", "--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip()
         assert f"CPGJAX_CORES={bad!r}: allowed: core numbers among" in err, err
-    assert os.sched_getaffinity(0) == before
+    monkeypatch.delenv(study.CORES_ENV)
+    started = {}
+
+    class Child:  # what train_split starts, as subprocess.Popen would
+        def __init__(self, cmd, env, **kw):
+            started[cmd[cmd.index("--backend") + 1]] = env[study.CORES_ENV]
+            self.stdout, self.returncode = iter(()), 0
+
+        def poll(self):
+            return 0
+
+    monkeypatch.setattr(subprocess, "Popen", Child)
+    monkeypatch.setattr(costs, "split", lambda jobs, gpu, rate: {
+        j.key: "mujoco" if j.key == ("paper", "nominal") else gpu for j in jobs})  # fmt: skip
+    argv = ["paper", "--engines", "warp,mujoco", "--out", str(tmp_path), "--seeds", "1",
+            "--generations", "2", "--steps", "5"]  # fmt: skip
+    assert study.main(argv) == 0
+    gpu = study._split_threads()[0]
+    assert started == {"warp": ",".join(map(str, cores[:gpu])),
+                       "mujoco": ",".join(map(str, cores[gpu:] or cores))}  # fmt: skip
 
 
 def test_the_campaign_trains_identical_runs_once(tmp_path, capsys):
