@@ -75,4 +75,6 @@ if [ -n "${cpu:-}" ]; then
 fi
 # one archive (a deep folder does not come back), in parts under the 16 MiB a file may bring:
 # cat OUTDIR/results.tar.xz.part* | tar -xJ -C DIR
+rm -f "$out"/results.tar.xz.part*
 XZ_OPT=-T0 tar -cJ -C "$hr" . | split -b 15m -d - "$out/results.tar.xz.part"
+[ "${PIPESTATUS[0]}" = 0 ] || echo "tar of $hr failed: the parts are incomplete" >&2
