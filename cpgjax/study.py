@@ -346,14 +346,14 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
         programs.setdefault((m.body, m.steps, m.backend, p.config.seeds), []).append(p)
     groups = list(programs.values())
 
-    def not_begun(i: int) -> str:  # programs train one after another: who waits
+    def waiting(i: int) -> str:  # programs train one after another: who waits
         return (f"{sum(map(len, groups[i:]))} run(s) of {len(groups) - i} program(s) waiting "
                 "their turn")  # fmt: skip
 
     for i, ((body, steps, _, seeds), group) in enumerate(programs.items()):
         interrupts.check()
         if deadline is not None and time.monotonic() > deadline:
-            raise runner.Interrupted(f"the budget is spent ({not_begun(i)}); continue with "
+            raise runner.Interrupted(f"the budget is spent ({waiting(i)}); continue with "
                                      "the same command")  # fmt: skip
         echo(f"cpgjax.study: {body}, {steps}-step episodes, {seeds} seeds: {len(group)} run(s) "
              f"in one program ({i + 1} of {len(groups)}, one after another)")  # fmt: skip
@@ -404,7 +404,7 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
             )
         except runner.Interrupted as e:
             if i + 1 < len(groups):
-                raise runner.Interrupted(f"{e}; {not_begun(i + 1)}", e.signal) from None
+                raise runner.Interrupted(f"{e}; {waiting(i + 1)}", e.signal) from None
             raise
         finally:
             for lock in locks:
