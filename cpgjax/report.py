@@ -589,6 +589,7 @@ def gaits(records: list[Record], out: Path) -> dict[str, Path]:
     chosen = gait_runs(records)
     written = {}
     for body, r in chosen.items():
+        interrupts.check()
         theta, member = replay.load_policy(r.folder, "ea", 0)
         try:
             g = replay.replay(theta, member, steps=min(member.steps, 300), render_every=3)
@@ -639,6 +640,7 @@ def write(
     strategy_lines = strategies_table(records)
     if strategy_lines:
         lines += ["## Strategies", "", *strategy_lines]
+    interrupts.check()
     rendered = gaits(records, out) if render else {}
     body_lines = bodies_table(
         records, {b: rel(p) for b, p in rendered.items() if b != "half_cheetah"}

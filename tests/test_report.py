@@ -264,3 +264,34 @@ def test_speed_is_timed_on_the_last_host_and_per_program(finished, tmp_path):
     last = sum(v[-1] - v[0] for v in c.env_steps.values()) * 2
     assert number(row[7]) == round(c.wall[-1] - c.wall[0], 2)
     assert number(row[8]) == round(last / (c.wall[-1] - c.wall[0]))
+
+
+def test_a_sigterm_while_rendering_stops_before_the_next_gait(finished, tmp_path, monkeypatch):
+    """Rendering is the report's longest phase: a SIGTERM during one gait stops it there
+    (exit 143) instead of rendering every other body first."""
+    import os
+    import signal
+    import types
+
+    from cpgjax import interrupts, replay
+
+    rendered = []
+
+    def one_gait(theta, member, **kw):
+        rendered.append(member.label)
+        if len(rendered) == 1:  # a second SIGTERM would end the process (os._exit)
+            os.kill(os.getpid(), signal.SIGTERM)
+        return types.SimpleNamespace(frames=np.zeros((4, 2, 2, 3), np.uint8))
+
+    record = report.discover([finished.parent])[0]
+    monkeypatch.setattr(report, "gait_runs", lambda records: {"half_cheetah": record, "ant": record})
+    monkeypatch.setattr(replay, "replay", one_gait)
+    monkeypatch.setattr(replay, "write_strip", lambda path, frames, **kw: path)
+    monkeypatch.setattr(replay, "write_video", lambda path, frames, **kw: path)
+    monkeypatch.setattr(replay, "headless_gl", lambda: None)
+    try:
+        code = report.main([str(finished.parent), "--out", str(tmp_path / "rep"), "--no-sweep"])
+    finally:
+        interrupts.uninstall()
+    assert code == 143 and len(rendered) == 1
+    assert not (tmp_path / "rep" / "results.md").exists()
