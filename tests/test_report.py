@@ -284,7 +284,9 @@ def test_a_sigterm_while_rendering_stops_before_the_next_gait(finished, tmp_path
         return types.SimpleNamespace(frames=np.zeros((4, 2, 2, 3), np.uint8))
 
     record = report.discover([finished.parent])[0]
-    monkeypatch.setattr(report, "gait_runs", lambda records: {"half_cheetah": record, "ant": record})
+    monkeypatch.setattr(
+        report, "gait_runs", lambda records: {"half_cheetah": record, "ant": record}
+    )
     monkeypatch.setattr(replay, "replay", one_gait)
     monkeypatch.setattr(replay, "write_strip", lambda path, frames, **kw: path)
     monkeypatch.setattr(replay, "write_video", lambda path, frames, **kw: path)
