@@ -10,6 +10,8 @@
 # Studies live in /tmp/host_results on the host while it stays warm (copied from the tree's
 # results/ the first time); every call brings them back as OUTDIR/results.tar.xz.part*: put
 # them back under results/ and commit them after every call.  MIN: each program's budget in minutes.
+# OUTDIR/monitor.csv: seconds into the call, the host's load, then the GPU's SM and memory clocks
+# (MHz), utilisation, memory used, power, temperature and active throttle reasons, every 10 s.
 set -u
 phase=$1; out=${2:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=egl
@@ -18,6 +20,17 @@ cores=$(nproc); hr=/tmp/host_results; min=${MIN:-8}
 python3 -m cpgjax.versions > "$out/versions.txt" 2>&1
 s=$(date +%s)
 gpu() { taskset -c 0-3 "$@"; }
+# the GPU's clocks, load and throttle reasons and the host's load every 10 s (OUTDIR/monitor.csv),
+# to read a slow stretch of a program's generations against
+smi() { local r; r=$(nvidia-smi --format=csv,noheader --query-gpu="$1" 2>/dev/null) && echo "${r// /}"; }
+(while :; do
+   why=$(smi clocks_event_reasons.active || smi clocks_throttle_reasons.active)
+   echo "$(( $(date +%s) - s )),$(cut -d' ' -f1 /proc/loadavg),$(smi \
+     clocks.sm,clocks.mem,utilization.gpu,memory.used,power.draw,temperature.gpu),$why"
+   sleep 10
+ done > "$out/monitor.csv") &
+monitor=$!
+trap 'kill $monitor 2>/dev/null' EXIT
 case $phase in
   measure)
     CPGJAX_THREADS=$((cores - 4)) taskset -c 4-$((cores - 1)) python3 -m cpgjax.study \
