@@ -640,7 +640,6 @@ def write(
     strategy_lines = strategies_table(records)
     if strategy_lines:
         lines += ["## Strategies", "", *strategy_lines]
-    interrupts.check()
     rendered = gaits(records, out) if render else {}
     body_lines = bodies_table(
         records, {b: rel(p) for b, p in rendered.items() if b != "half_cheetah"}
