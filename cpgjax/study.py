@@ -267,25 +267,34 @@ def started(p: Planned, by_folder: dict[Path, Planned]) -> bool:
 
 def choose_engines(gpu_plan: list[Planned], cpu_plan: list[Planned], gpu: str,
                    rates: dict) -> list[Planned]:  # fmt: skip
-    """Each run once, on the GPU engine ``gpu`` or the C engine (``cpu_plan``: the same runs
+    """Each run on the GPU engine ``gpu`` or the C engine (``cpu_plan``: the same runs
     planned for ``mujoco``): a run refused by the GPU engine or started on one engine stays
-    there; the others are split by :func:`cpgjax.costs.split` so that both finish at about
-    the same time (``rates``: the C engine's rate per body); a run trained by another
-    study's identical run goes with it."""
+    there, and one started on both goes on on both (its two copies are an engine check, and
+    the host's cores train theirs beside the GPU); the others are split by
+    :func:`cpgjax.costs.split` so that both finish at about the same time (``rates``: the
+    C engine's rate per body); a run trained by another study's identical run goes with it."""
     from cpgjax import costs
 
     folders_of = {p.folder: p for p in gpu_plan + cpu_plan}
     pairs = list(zip(gpu_plan, cpu_plan, strict=True))
-    allowed = {}
+    allowed, both = {}, set()
     for g, c in pairs:
-        if g.config.backend != gpu or (started(c, folders_of) and not started(g, folders_of)):
+        on_gpu, on_c = started(g, folders_of), started(c, folders_of)
+        if g.config.backend != gpu or (on_c and not on_gpu):
             allowed[g.key] = ("mujoco",)
-        elif started(g, folders_of):
+        elif on_gpu:
             allowed[g.key] = (gpu,)
+            if on_c and c.to_train and g.to_train:
+                both.add(g.key)
         else:
             allowed[g.key] = (gpu, "mujoco")
     jobs = [c.job(allowed[c.key]) if allowed[c.key] == ("mujoco",) else g.job(allowed[g.key])
             for g, c in pairs]  # fmt: skip
+    jobs += [
+        dataclasses.replace(c.job(("mujoco",)), key=(*c.key, "mujoco"))
+        for g, c in pairs
+        if g.key in both
+    ]  # the cores' copies: they load the cores too
     rate = _c_rate(cpu_plan, rates)
     where = costs.split([j for j in jobs if j.env_steps], gpu, rate)
     chosen = {g.key: c if where.get(g.key, allowed[g.key][0]) == "mujoco" else g for g, c in pairs}
@@ -294,7 +303,7 @@ def choose_engines(gpu_plan: list[Planned], cpu_plan: list[Planned], gpu: str,
         p = chosen[g.key]
         if p.same_as is not None and p.same_as not in kept:
             chosen[g.key] = c if p is g else g
-    return [chosen[g.key] for g, _ in pairs]
+    return [q for g, c in pairs for q in ((g, c) if g.key in both else (chosen[g.key],))]
 
 
 def _c_rate(planned: list[Planned], rates: dict) -> float:
@@ -503,7 +512,7 @@ def _check(args) -> None:
 
 
 def projections(planned: list[Planned], rates: dict, engines=()) -> tuple[dict, dict]:
-    """``({run key: seconds}, {engine: (seconds, where the figure comes from)})``: each run's
+    """``({run folder: seconds}, {engine: (seconds, where the figure comes from)})``: each run's
     projected time here and each engine's (its programs one after another); ``rates``: the C
     engine's :class:`cpgjax.costs.Rate` per body; ``engines``: also these, with no run)."""
     from cpgjax import costs
@@ -511,11 +520,11 @@ def projections(planned: list[Planned], rates: dict, engines=()) -> tuple[dict, 
     per_run, per_engine = {}, {}
     for engine in dict.fromkeys([*engines, *(p.config.backend for p in planned)]):
         mine = [p for p in planned if p.config.backend == engine]
-        jobs = {p.key: p.job((engine,)) for p in mine}
+        jobs = {p.folder: p.job((engine,)) for p in mine}
         if engine == "mujoco":
             for p in mine:
-                per_run[p.key] = (
-                    jobs[p.key].env_steps / rates[p.config.members[0].body].env_steps_per_s
+                per_run[p.folder] = (
+                    jobs[p.folder].env_steps / rates[p.config.members[0].body].env_steps_per_s
                 )
             used = {p.config.members[0].body for p in mine if p.to_train} or set(rates)
             source = ", ".join(f"{b} {rates[b].env_steps_per_s:,.0f}" for b in sorted(used))
@@ -533,7 +542,7 @@ def projections(planned: list[Planned], rates: dict, engines=()) -> tuple[dict, 
                 per_run[k] = j.env_steps / rate
             source = f"at {rate:,} env steps/s, assumed (benchmarks/README.md; not measured here)"
         total = costs.engine_seconds(list(jobs.values()), engine, 1.0) if engine == "warp" else (
-            sum(per_run[p.key] for p in mine))  # fmt: skip
+            sum(per_run[p.folder] for p in mine))  # fmt: skip
         per_engine[engine] = (total, source)
     return per_run, per_engine
 
@@ -582,7 +591,7 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
         steps[engine] = steps.get(engine, 0) + n
         status = p.status if len(p.status) <= 26 else p.status[:23] + "..."
         echo(f"{p.study:11} {p.run.name:{w}} {engine:7} {status:26} {n:15,} "
-             f"{_hours(per_run[p.key]):>10}")  # fmt: skip
+             f"{_hours(per_run[p.folder]):>10}")  # fmt: skip
     for p in planned:
         if p.to_train and p.shared:
             trained = ", ".join(f"{p.config.members[i].strategy} with {w}"

@@ -310,17 +310,26 @@ def test_a_member_another_new_run_trains_is_counted_once(tmp_path):
     assert p.env_steps == alone and p.worlds == trainer.build_algorithm(ea).evaluations_per_step
 
 
-def test_list_names_a_run_started_on_another_engine(tmp_path, capsys):
-    """A run new on this engine but trained on another says where, and that it starts anew."""
+def _started(root, engine: str, generations: int):
+    """strategies/nominal under ``root`` on ``engine``, as if trained ``generations``
+    generations (its config and metrics.csv): its RunFolder."""
     from cpgjax import folders
 
-    (p,) = study.plan(experiments.study("strategies"), tmp_path, "warp", "test", only={"nominal"})
+    (p,) = study.plan(experiments.study("strategies"), root, engine, "test", only={"nominal"})
     rf = folders.RunFolder(p.folder)
     rf.write_config(p.config)
     rows = [f"nominal,{m.strategy},{seed},{g},1.0,1.0,{1000 * g},{0.5 * g}"
-            for m in p.config.members for seed in range(10) for g in range(1, 8)]  # fmt: skip
+            for m in p.config.members for seed in range(10)
+            for g in range(1, generations + 1)]  # fmt: skip
     head = "experiment,algorithm,seed,generation,best,mean,env_steps,wall_seconds"
     rf.metrics_file.write_text("\n".join([head, *rows]) + "\n")
+    return rf
+
+
+def test_list_names_a_run_started_on_another_engine(tmp_path, capsys):
+    """A run new on this engine but trained on another says where, and that it starts anew."""
+
+    rf = _started(tmp_path, "warp", 7)
     assert study.main(["strategies", "--list", "--backend", "mujoco", "--only", "nominal",
                        "--out", str(tmp_path)]) == 0  # fmt: skip
     out = capsys.readouterr().out
@@ -333,3 +342,23 @@ def test_list_names_a_run_started_on_another_engine(tmp_path, capsys):
     assert study.main(["strategies", "--list", "--backend", "mujoco", "--only", "nominal",
                        "--out", str(tmp_path)]) == 0  # fmt: skip
     assert "started on another engine (warp unreadable, in " in capsys.readouterr().out
+
+
+def test_a_run_started_on_both_engines_goes_on_on_both(tmp_path, capsys, monkeypatch):
+    """A split plan trains each run once, but a run started on the GPU engine and on the C
+    engine goes on on both: the host's cores train their copy beside the GPU's."""
+    monkeypatch.setattr(study, "c_rates", lambda planned, threads=None: {
+        "half_cheetah": costs.Rate(1e5, "given")})  # fmt: skip
+    argv = ["strategies", "--list", "--engines", "warp,mujoco", "--only", "nominal",
+            "--out", str(tmp_path)]  # fmt: skip
+
+    def engines() -> list[str]:
+        assert study.main(argv) == 0
+        out = capsys.readouterr().out
+        return sorted(line.split()[2] for line in out.splitlines()
+                      if line.split()[:2] == ["strategies", "nominal"])  # fmt: skip
+
+    _started(tmp_path, "warp", 7)
+    assert engines() == ["warp"]
+    _started(tmp_path, "mujoco", 3)
+    assert engines() == ["mujoco", "warp"]
