@@ -328,7 +328,6 @@ def _started(root, engine: str, generations: int):
 
 def test_list_names_a_run_started_on_another_engine(tmp_path, capsys):
     """A run new on this engine but trained on another says where, and that it starts anew."""
-
     rf = _started(tmp_path, "warp", 7)
     assert study.main(["strategies", "--list", "--backend", "mujoco", "--only", "nominal",
                        "--out", str(tmp_path)]) == 0  # fmt: skip
