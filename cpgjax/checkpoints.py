@@ -244,11 +244,17 @@ def read_meta(directory: Path, step: int) -> dict:
         mngr.close()
 
 
-def matches(meta: dict, fingerprint: dict, legacy: dict | None) -> str | None:
-    """None if a checkpoint's fingerprint is the run's, else where they differ."""
+def matches(meta: dict, fingerprint: dict, legacy: dict | None, earlier: dict | None = None
+            ) -> str | None:  # fmt: skip
+    """None if a checkpoint's fingerprint is the run's, else where they differ (``earlier``:
+    a continued run's ``continued_from``, whose engine's checkpoints up to its generation are
+    the run's too)."""
     theirs = meta.get("fingerprint")
     if not isinstance(theirs, dict):
         return "the checkpoint has no fingerprint"
+    if (earlier is not None and theirs.get("digest") == earlier["fingerprint"]
+            and meta.get("generation", 0) <= earlier["generation"]):  # fmt: skip
+        return None
     if "format" not in theirs:  # the first format
         if legacy is None:
             return "the checkpoint is of the first format and the run's config.json is not"
@@ -258,12 +264,13 @@ def matches(meta: dict, fingerprint: dict, legacy: dict | None) -> str | None:
     return config_lib.difference(theirs, fingerprint) or "its digest differs"
 
 
-def _restore_step(mngr, step: int, abstract, fingerprint: dict, legacy, directory: Path):
+def _restore_step(mngr, step: int, abstract, fingerprint: dict, legacy, directory: Path,
+                  earlier=None):  # fmt: skip
     """``(state, history, meta)`` of one step, verified against its digest."""
     import orbax.checkpoint as ocp
 
     meta = dict(mngr.restore(step, args=ocp.args.Composite(meta=ocp.args.JsonRestore()))["meta"])
-    diff = matches(meta, fingerprint, legacy)
+    diff = matches(meta, fingerprint, legacy, earlier)
     if diff:
         raise RunError(
             f"checkpoint in {directory} is from another configuration ({diff}); "
@@ -309,8 +316,10 @@ def _rebuild(abstract, raw):
     return jax.tree_util.tree_unflatten(tree, out)
 
 
-def load(directory: Path, abstract, fingerprint: dict, legacy: dict | None = None):
-    """The newest valid checkpoint ``(state, history, meta)``; ``abstract``: the state's shapes.
+def load(directory: Path, abstract, fingerprint: dict, legacy: dict | None = None,
+         earlier: dict | None = None):  # fmt: skip
+    """The newest valid checkpoint ``(state, history, meta)``; ``abstract``: the state's shapes
+    (``legacy``, ``earlier``: the other fingerprints a step may have, see :func:`matches`).
 
     :class:`NoCheckpoint` when no step exists; RunError when every step is damaged or one
     is from another configuration.
@@ -329,7 +338,7 @@ def load(directory: Path, abstract, fingerprint: dict, legacy: dict | None = Non
     problems = []
     for step in found:
         try:
-            out = _restore_step(mngr, step, abstract, fingerprint, legacy, directory)
+            out = _restore_step(mngr, step, abstract, fingerprint, legacy, directory, earlier)
         except RunError:
             raise
         except Exception as e:

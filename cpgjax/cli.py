@@ -67,7 +67,9 @@ NODES: dict[str, type] = {
     "execution": config_lib.Execution,
 }
 PREFIX = {"network": "network", **{e: e for e in ENGINES}}
-NOT_FLAGS = {"run": {"name", "members", "backend_reason", "format", "legacy_fingerprint"}}
+NOT_FLAGS = {
+    "run": {"name", "members", "backend_reason", "format", "legacy_fingerprint", "continued_from"}
+}
 
 
 def options() -> list[Option]:

@@ -26,6 +26,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import json
+import re
 from typing import Any
 
 from cpgjax import cpg, evaluate, fields, morphologies, physics, rbfn
@@ -335,6 +336,7 @@ class RunConfig(Checked):
     execution: Execution = setting(Execution(), "how the run is carried out")
     format: int = FORMAT
     legacy_fingerprint: Any = None  # a migrated run's first-format fingerprint (its checkpoints)
+    continued_from: Any = None  # {engine, generation, fingerprint}: its first generations' engine
 
     def check(self):
         if not self.members:
@@ -344,6 +346,10 @@ class RunConfig(Checked):
         backends = {m.backend for m in self.members}
         if len(backends) > 1:
             raise ConfigError("backend", sorted(backends), "one backend for every member")
+        c = self.continued_from
+        if c is not None and not _continuation_ok(c, self.backend):
+            allowed = "absent, or {engine: another engine, generation: >= 1, fingerprint: SHA-256}"
+            raise ConfigError("continued_from", c, allowed)
 
     @property
     def seed_list(self) -> list[int]:
@@ -354,6 +360,15 @@ class RunConfig(Checked):
         return self.members[0].backend
 
     @property
+    def engines(self) -> str:
+        """The engines that trained it: ``mujoco``, or ``mujoco (1-310 on warp)`` for a run
+        continued from another engine's (``python -m cpgjax.study --continue-from``)."""
+        c = self.continued_from
+        if c is None:
+            return self.backend
+        return f"{self.backend} (1-{c['generation']} on {c['engine']})"
+
+    @property
     def experiments(self) -> list[str]:
         """The experiments of the members, in order, each once."""
         return list(dict.fromkeys(m.experiment for m in self.members))
@@ -361,6 +376,16 @@ class RunConfig(Checked):
     @property
     def strategies(self) -> list[str]:
         return list(dict.fromkeys(m.strategy for m in self.members))
+
+
+def _continuation_ok(c, backend: str) -> bool:
+    """Whether ``c`` is a ``RunConfig.continued_from``: another engine, its generation and
+    the digest of its run's fingerprint."""
+    return (isinstance(c, dict) and set(c) == {"engine", "generation", "fingerprint"}
+            and c["engine"] in physics.ENGINES and c["engine"] != backend
+            and type(c["generation"]) is int and c["generation"] >= 1
+            and isinstance(c["fingerprint"], str)
+            and re.fullmatch(r"[0-9a-f]{64}", c["fingerprint"]) is not None)  # fmt: skip
 
 
 def default_seeds(backend: str) -> int:
@@ -375,8 +400,9 @@ def default_seeds(backend: str) -> int:
 def to_json(run: RunConfig) -> dict:
     """``config.json``: the tree serialized, with its format version."""
     d = fields.to_dict(run)
-    if d["legacy_fingerprint"] is None:
-        d.pop("legacy_fingerprint")
+    for k in ("legacy_fingerprint", "continued_from"):
+        if d[k] is None:
+            d.pop(k)
     return d
 
 

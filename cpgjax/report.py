@@ -75,7 +75,7 @@ class Record:
         bits = [self.protocol.name()]
         if own := experiments.own_cpg_sets(m):
             bits.append(f"CPG sets {'+'.join(own)}")
-        bits += [self.run.backend, f"{m.generations} gens (window {self.window})"]
+        bits += [self.run.engines, f"{m.generations} gens (window {self.window})"]
         done = next(iter(self.best.values())).shape[1]
         return f"`{self.label}`: " + ", ".join(bits) + ("" if self.summary else f", at {done}")
 
@@ -299,11 +299,14 @@ def _same_member(r: Record, m) -> tuple:
 def engines_table(records: list[Record]) -> list[str]:
     """The same strategy of the same run on two engines (e.g. the C engine and MuJoCo
     Warp): its final best at the generation both reached, and whether the interval of the
-    difference holds 0 (agree) or not (differ)."""
+    difference holds 0 (agree) or not (differ); a run continued from another engine's
+    (``study --continue-from``) shares that engine's generations, so it is left out."""
     from cpgjax import plots, stats
 
     groups: dict[tuple, dict[str, Record]] = {}
     for r in records:
+        if r.run.continued_from is not None:  # its numbers are two engines'
+            continue
         for m in r.members:
             groups.setdefault(_same_member(r, m), {}).setdefault(r.run.backend, r)
     lines = []
@@ -412,14 +415,17 @@ def body_comparisons(records: list[Record]) -> list[str]:
 
 
 def _last_host(r: Record) -> tuple[int, str]:
-    """The generation from which the host that trained ``r`` last took it over, and what
-    computed its physics there: the CPU for the C engine, else the accelerator
-    (:meth:`cpgjax.folders.RunFolder.last_host`; its summary's device where unrecorded)."""
+    """The generation from which the host that trained ``r`` last took it over (no earlier
+    than the engine it continues), and what computed its physics there: the CPU for the C
+    engine, else the accelerator (:meth:`cpgjax.folders.RunFolder.last_host`; its summary's
+    device where unrecorded)."""
     from cpgjax import folders
 
     g0, rec = folders.RunFolder(r.folder).last_host()
+    if r.run.continued_from is not None:  # the generations before were another engine's
+        g0 = max(g0, r.run.continued_from["generation"])
     if rec is None:
-        return 0, r.summary.device if r.summary else "—"
+        return g0, r.summary.device if r.summary else "—"
     if r.run.backend == "mujoco":
         return g0, str(rec.get("cpu", "?"))
     return g0, str(rec.get("device", "?")).split(": ")[-1]
@@ -673,7 +679,7 @@ def write(
         s = next(iter(r.best.values()))
         m = r.members[0]
         done = f"{s.shape[1]} of {m.generations}"
-        cells = [f"`{r.label}`", r.protocol.describe(), s.shape[0], done, m.steps, r.run.backend,
+        cells = [f"`{r.label}`", r.protocol.describe(), s.shape[0], done, m.steps, r.run.engines,
                  r.summary.device if r.summary else "—", r.versions]  # fmt: skip
         lines.append("| " + " | ".join(map(str, cells)) + " |")
     return io.write_text(markdown, "\n".join(lines) + "\n")

@@ -238,6 +238,7 @@ def _train(args, run, out: Path, main: bool) -> int:
         else None,
         on_ready=write_config,
         legacy_fingerprint=run.legacy_fingerprint,
+        continued_from=run.continued_from,
         meta={"config": config_lib.to_json(run)},  # a folder that loses config.json resumes
     )
     seconds = time.perf_counter() - t0

@@ -66,6 +66,7 @@ class Part:
     members: tuple[TrainConfig, ...]
     legacy_fingerprint: dict | None = None
     meta: dict = dataclasses.field(default_factory=dict)  # written with every checkpoint
+    continued_from: dict | None = None  # its run's (config.RunConfig.continued_from)
 
     @property
     def generations(self) -> int:
@@ -112,10 +113,12 @@ def run(config: TrainConfig, seeds, checkpoint_dir: Path, **kw) -> RunResult:
     return run_group([config], seeds, checkpoint_dir, **kw)[0]
 
 
-def run_group(configs, seeds, checkpoint_dir: Path, *, legacy_fingerprint=None, meta=None, **kw):
+def run_group(configs, seeds, checkpoint_dir: Path, *, legacy_fingerprint=None, meta=None,
+              continued_from=None, **kw):  # fmt: skip
     """Train several members together, one checkpoint folder for all (see :func:`run_parts`;
     ``meta``: more to write with every checkpoint).  One :class:`RunResult` per member."""
-    part = Part(checkpoint_dir, tuple(configs), legacy_fingerprint, dict(meta or {}))
+    part = Part(checkpoint_dir, tuple(configs), legacy_fingerprint, dict(meta or {}),
+                continued_from)  # fmt: skip
     return run_parts([part], seeds, **kw)[0]
 
 
@@ -439,7 +442,9 @@ def _resume(t: _Track, own: trainer_lib.Group, seeds, block):
     fp = fingerprint_of(t.part.members, seeds)
     directory = t.part.checkpoint_dir
     try:
-        state, hist, meta = checkpoints.load(directory, abstract, fp, t.part.legacy_fingerprint)
+        state, hist, meta = checkpoints.load(
+            directory, abstract, fp, t.part.legacy_fingerprint, t.part.continued_from
+        )
     except NoCheckpoint as e:
         if distributed.is_main():
             print(f"cpgjax: {e}; starting from generation 0", flush=True)

@@ -58,6 +58,7 @@ class Planned:
     shared: tuple[int, ...] = ()  # members another new run trains with it (share_members)
     shared_with: tuple[str, ...] = ()  # that run of each shared member (its name)
     elsewhere: str = ""  # where this run, new here, is started on another engine
+    source: Path | None = None  # the other engine's folder it continues (--continue-from)
 
     @property
     def to_train(self) -> bool:
@@ -117,10 +118,12 @@ def scale_name(study: str, seeds: int, generations, steps, seed: int) -> str:
 def plan(
     study: Study, out: Path, backend: str, reason: str, *, seeds: int = SEEDS, seed: int = 0,
     generations=None, steps=None, only=None, body=None, auto=True, engine=None, execution=None,
+    continue_from=None,
 ) -> list[Planned]:  # fmt: skip
     """Every selected run of ``study`` with its folder and how far it is (``engine``: the
     engines' options, default theirs; ``execution``: how it trains, default the window of
-    :data:`EXECUTION_WINDOW` and the tree's defaults)."""
+    :data:`EXECUTION_WINDOW` and the tree's defaults; ``continue_from``: an engine whose
+    unfinished copy of a run new here it continues, :func:`continuation`)."""
     from cpgjax import config as config_lib
     from cpgjax import folders
 
@@ -163,13 +166,87 @@ def plan(
                     f"{folder} holds another configuration ({diff}); move it away or use "
                     "another --out"
                 )
-            cfg = dataclasses.replace(cfg, legacy_fingerprint=saved.legacy_fingerprint)
+            cfg = dataclasses.replace(cfg, legacy_fingerprint=saved.legacy_fingerprint,
+                                      continued_from=saved.continued_from)  # fmt: skip
             done = rf.generations_done()
             finished = rf.finished(members[0].generations)
             status = "finished" if finished else (f"unfinished at {done}" if done else "new")
+        source = None
+        if not done and continue_from not in (None, engine):
+            source, done = continuation(root / continue_from / r.name, cfg)
+            if source is not None:
+                status = f"continues {continue_from} at {done}"
         elsewhere = "" if done else _elsewhere(root, engine, r.name)
-        planned.append(Planned(r, cfg, folder, status, done, study.name, elsewhere=elsewhere))
+        planned.append(Planned(r, cfg, folder, status, done, study.name, elsewhere=elsewhere,
+                               source=source))  # fmt: skip
     return planned
+
+
+def _as_engine(run, backend: str, like):
+    """``run`` with the backend and engine options of ``like``'s members (a RunConfig)."""
+    return dataclasses.replace(run, members=tuple(
+        dataclasses.replace(m, backend=backend, engine=o.engine)
+        for m, o in zip(run.members, like.members, strict=True)
+    ), continued_from=None)  # fmt: skip
+
+
+def continuation(source: Path, cfg) -> tuple[Path | None, int]:
+    """``(source, its generation)`` where the other engine's folder ``source`` holds an
+    unfinished checkpointed copy of the run ``cfg`` (the same run but for its engine: a
+    ValueError naming the difference where it is another run), else ``(None, 0)``."""
+    from cpgjax import checkpoints, folders
+    from cpgjax import config as config_lib
+
+    rf = folders.RunFolder(source)
+    if not rf.has_config() or rf.finished() or not checkpoints.steps(rf.checkpoints):
+        return None, 0
+    theirs = rf.config()
+    if len(theirs.members) != len(cfg.members):
+        diff = f"{len(theirs.members)} members there, {len(cfg.members)} here"
+    else:
+        diff = config_lib.difference(config_lib.fingerprint(_as_engine(theirs, cfg.backend, cfg)),
+                                     config_lib.fingerprint(cfg))  # fmt: skip
+    if diff:
+        raise ValueError(f"--continue-from: {source} is another run ({diff}); it continues "
+                         "only the same run on another engine")  # fmt: skip
+    return source, rf.generations_done()
+
+
+def copy_continued(p: Planned) -> None:
+    """Start ``p``'s folder as a copy of the other engine's folder it continues (its
+    checkpoints, then its metrics; its config last, by the caller), that folder locked
+    while it is read and left as it was; ``p.config`` then records ``continued_from``."""
+    from cpgjax import checkpoints, folders, io
+    from cpgjax import config as config_lib
+
+    mine, theirs = folders.RunFolder(p.folder), folders.RunFolder(p.source)
+    with folders.writer_lock(p.source, "cpgjax.study, copying it"):
+        digest = config_lib.fingerprint(theirs.config())["digest"]
+
+        def of_theirs(directory: Path, step: int) -> bool:
+            meta = checkpoints.read_meta(directory, step)
+            return (meta.get("fingerprint") or {}).get("digest") == digest
+
+        (generation, *_) = checkpoints.steps(theirs.checkpoints)
+        if not of_theirs(theirs.checkpoints, generation):
+            raise checkpoints.RunError(f"--continue-from: {theirs.checkpoints} step "
+                                       f"{generation} is not of its config.json's run; "
+                                       "nothing copied")  # fmt: skip
+        # an earlier copy that stopped before its config.json was written is made again
+        if not all(of_theirs(mine.checkpoints, s) for s in checkpoints.steps(mine.checkpoints)):
+            raise checkpoints.RunError(f"{mine.checkpoints} holds checkpoints of its own; "
+                                       "--continue-from copies into a new run only")  # fmt: skip
+        temporary = p.folder / f"{folders.CHECKPOINTS}.copying"
+        shutil.rmtree(temporary, ignore_errors=True)
+        shutil.copytree(theirs.checkpoints, temporary)
+        shutil.rmtree(mine.checkpoints, ignore_errors=True)
+        temporary.rename(mine.checkpoints)
+        if theirs.metrics_file.exists():
+            io.write_bytes(mine.metrics_file, theirs.metrics_file.read_bytes())
+    engine = theirs.config().backend
+    p.config = dataclasses.replace(p.config, continued_from={
+        "engine": engine, "generation": generation, "fingerprint": digest})  # fmt: skip
+    p.done, p.status, p.source = generation, f"continues {engine} at {generation}", None
 
 
 def _elsewhere(root: Path, engine: str, name: str) -> str:
@@ -375,10 +452,12 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
             rf = folders.RunFolder(p.folder)
             if not rf.checkpoints.exists() and p.status == "new":
                 _clear(p.folder)
+            if p.source is not None:
+                copy_continued(p)
             rf.write_config(p.config)
         parts = [
             runner.Part(folders.RunFolder(p.folder).checkpoints, p.config.members,
-                        p.config.legacy_fingerprint)
+                        p.config.legacy_fingerprint, continued_from=p.config.continued_from)
             for p in group
         ]  # fmt: skip
 
@@ -479,6 +558,12 @@ def _parser() -> argparse.ArgumentParser:
         help="GPU,mujoco (e.g. warp,mujoco): split the runs between a GPU engine and the C "
         "engine on this host's cores so that both finish at about the same time, and train "
         "both at once (see --list)",
+    )  # fmt: skip
+    p.add_argument(
+        "--continue-from", default=None, metavar="ENGINE",
+        help="continue each run new on --backend that ENGINE left unfinished: its folder "
+        "starts as a copy of ENGINE's (left as it is) and records that its first generations "
+        "were ENGINE's; e.g. --backend mujoco --continue-from warp when the GPU is gone",
     )  # fmt: skip
     p.add_argument(
         "--only", default=None,
@@ -659,6 +744,11 @@ def _main(args: argparse.Namespace) -> int:
     gpu = _gpu_engine(args)
     if args.backend != "auto" and gpu:
         raise ValueError(f"--engines {args.engines} and --backend {args.backend}: pass one")
+    if args.continue_from is not None:
+        engines = [b for b in physics.BACKENDS if b != "auto"]
+        if args.continue_from not in engines or gpu:
+            raise ValueError(f"--continue-from {args.continue_from!r}: allowed: "
+                             f"{', '.join(engines)}, with --backend (not --engines)")  # fmt: skip
 
     def plan_all(backend: str, reason: str, auto: bool) -> list[Planned]:
         planned = []
@@ -667,6 +757,7 @@ def _main(args: argparse.Namespace) -> int:
                 st, args.out, backend, reason, seeds=args.seeds, seed=args.seed,
                 generations=args.generations, steps=args.steps, only=only, body=args.body,
                 auto=auto, engine=engine, execution=execution,
+                continue_from=args.continue_from,
             )  # fmt: skip
         return share_members(share_identical(planned))
 
@@ -678,6 +769,9 @@ def _main(args: argparse.Namespace) -> int:
         planned = share_members(choose_engines(gpu_plan, cpu_plan, gpu, rates))
     else:
         backend, reason = physics.resolve(args.backend)
+        if args.continue_from == backend:
+            raise ValueError(f"--continue-from {backend}: the runs train on {backend}; allowed: "
+                             "another engine than --backend")  # fmt: skip
         planned = plan_all(backend, reason, args.backend == "auto")
         rates = c_rates([p for p in planned if p.config.backend == "mujoco"]) if args.list else {}
     if not planned:

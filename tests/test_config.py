@@ -120,6 +120,12 @@ def test_config_json_round_trip_and_fingerprint():
         ),
         (lambda d: {**d, "members": [{**d["members"][0], "strategy": 5}]}, "strategy=5"),
         (lambda d: dict(d, colour="red"), "colour='red' is not a setting"),
+        (  # a continuation names another engine than its own
+            lambda d: dict(
+                d, continued_from={"engine": "mujoco", "generation": 2, "fingerprint": "0" * 64}
+            ),
+            "allowed: absent, or {engine: another engine, generation: >= 1, fingerprint: SHA-256}",
+        ),
         (
             lambda d: {**d, "members": [{**d["members"][0], "steps": 1e9}]},
             "steps=1000000000.0 is of the wrong type",

@@ -133,6 +133,11 @@ def test_study_list_and_refusals(tmp_path, capsys):
         (["noise", "--only", "nope"], "noise has no run 'nope'"),
         (["noise", "--seeds", "0"], "--seeds=0 is out of range; allowed: 1..1,000,000"),
         (["bodies", "--body", "dog", "--list"], "has no run of that body"),
+        (["noise", "--continue-from", "gpu", "--list"], "--continue-from 'gpu': allowed: mujoco,"),
+        (
+            ["noise", "--backend", "mujoco", "--continue-from", "mujoco", "--list"],
+            "--continue-from mujoco: the runs train on mujoco; allowed: another engine",
+        ),
     ):
         assert study.main([*args, "--out", str(tmp_path)]) == 2
         err = capsys.readouterr().err.strip()

@@ -194,3 +194,44 @@ def test_engine_options_are_configuration_not_process_state():
     assert fingerprint_of([c_base], [0]) == fingerprint_of([c_cut], [0])
     with pytest.raises(ValueError, match="iterations=0 is out of range"):
         physics.MJXOptions(iterations=0)
+
+
+def test_a_run_left_on_warp_continues_on_the_c_engine(tmp_path, capsys):
+    """``study --backend mujoco --continue-from warp``: the C engine takes a run over where
+    MuJoCo Warp left it (its generations kept bit for bit, warp's folder left as it was),
+    the folder says so, and the report keeps it out of the engine check."""
+    import csv
+    import json
+
+    from cpgjax import config, report, study
+
+    tiny = ["noise", "--seeds", "1", "--generations", "3", "--steps", "15", "--only", "paper",
+            "--chunk", "1", "--quiet", "--out", str(tmp_path)]  # fmt: skip
+    assert study.main([*tiny, "--backend", "warp", "--budget-minutes", "1e-6"]) == 3
+    root = tmp_path / "noise-1seeds-3gens-15steps"
+    warp, c = root / "warp" / "paper", root / "mujoco" / "paper"
+    before = {p: p.read_bytes() for p in warp.rglob("*") if p.is_file()}
+    on_c = [*tiny, "--backend", "mujoco", "--continue-from", "warp"]
+    assert study.main([*on_c, "--list"]) == 0
+    (row,) = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("noise ")]
+    assert "continues warp at 1" in row and not c.exists()
+    assert study.main(on_c) == 0
+    assert {p: p.read_bytes() for p in warp.rglob("*") if p.is_file()} == before
+    saved = json.loads((c / "config.json").read_text())
+    digest = config.fingerprint(config.from_json(json.loads((warp / "config.json").read_text())))
+    assert saved["continued_from"] == {"engine": "warp", "generation": 1,
+                                       "fingerprint": digest["digest"]}  # fmt: skip
+    assert all(m["backend"] == "mujoco" for m in saved["members"])
+
+    def rows(folder, generation):
+        with open(folder / "metrics.csv") as f:
+            return [r for r in csv.DictReader(f) if int(r["generation"]) == generation]
+
+    assert rows(c, 1) == rows(warp, 1) and len(rows(c, 3)) == 2  # EA and PI^BB, seed 0
+    assert json.loads((c / "summary.json").read_text())["generations"] == 3
+    # finished, it trains no more; the report names both engines and leaves the pair out
+    assert study.main(on_c) == 0 and "0 run(s) finished now; 1 of 1" in capsys.readouterr().out
+    records = report.discover([root])
+    (r,) = [r for r in records if r.folder == c]
+    assert "mujoco (1-1 on warp)" in r.reading
+    assert report.engines_table(records) == []
