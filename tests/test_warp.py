@@ -235,3 +235,4 @@ def test_a_run_left_on_warp_continues_on_the_c_engine(tmp_path, capsys):
     (r,) = [r for r in records if r.folder == c]
     assert "mujoco (1-1 on warp)" in r.reading
     assert report.engines_table(records) == []
+    assert report.superseded(records) == {warp}  # the claims speak of the continuation only
