@@ -229,8 +229,9 @@ def _claim_cells(claim, what: str, r: Record, x: dict, fmt: str, lender=None) ->
             _ci(x["diff"], fmt), x["verdict"], *_one_run(claim, x, fmt)]  # fmt: skip
 
 
-def claims_table(records: list[Record]) -> list[str]:
-    """A row per claim and reading (Half Cheetah runs of the claim's experiment)."""
+def claims_table(records: list[Record], skip=frozenset()) -> list[str]:
+    """A row per claim and reading (Half Cheetah runs of the claim's experiment, but the
+    folders in ``skip``: they may still lend a strategy to another run's row)."""
     lines = [
         "| Fig. | claim | reading | seeds | EA / A | PI^BB / B | A − B | verdict (mean) | "
         "one run: 95 % prediction | runs as claimed | verdict (one run) | authors' run |",
@@ -251,7 +252,7 @@ def claims_table(records: list[Record]) -> list[str]:
         what = f"{c.text} ({claims.MEASURES[c.measure]})" if c.measure != "reward" else c.text
         rows = []
         for r in records:
-            if r.experiment == c.experiment and r.body == "half_cheetah":
+            if r.experiment == c.experiment and r.body == "half_cheetah" and r.folder not in skip:
                 lender = _lender(c, r, records)
                 x = _judged(c, r, authors=value, lender=lender)
                 rows += [(r, x, lender)] if x is not None else []
@@ -647,7 +648,7 @@ def write(
              f"folders under {where}; nothing here is typed by hand.", ""]  # fmt: skip
     taken = superseded(records)
     current = [r for r in records if r.folder not in taken]
-    lines += ["## The paper's claims", "", *claims_table(current), "", claims.RULES, "",
+    lines += ["## The paper's claims", "", *claims_table(records, taken), "", claims.RULES, "",
               *readings_legend(records)]  # fmt: skip
     figures = []
     for r in records:

@@ -198,9 +198,12 @@ def continuation(source: Path, cfg) -> tuple[Path | None, int]:
     from cpgjax import config as config_lib
 
     rf = folders.RunFolder(source)
-    if not rf.has_config() or rf.finished() or not checkpoints.steps(rf.checkpoints):
+    try:
+        if not rf.has_config() or rf.finished() or not checkpoints.steps(rf.checkpoints):
+            return None, 0
+        theirs = rf.config()
+    except ValueError:  # unreadable there (io.BadFile, a bad config.json): --list names it
         return None, 0
-    theirs = rf.config()
     if len(theirs.members) != len(cfg.members):
         diff = f"{len(theirs.members)} members there, {len(cfg.members)} here"
     else:
@@ -221,6 +224,9 @@ def copy_continued(p: Planned) -> None:
 
     mine, theirs = folders.RunFolder(p.folder), folders.RunFolder(p.source)
     with folders.writer_lock(p.source, "cpgjax.study, copying it"):
+        if theirs.finished():
+            raise checkpoints.RunError(f"--continue-from: {p.source} has finished since it was "
+                                       "planned; nothing copied")  # fmt: skip
         digest = config_lib.fingerprint(theirs.config())["digest"]
 
         def of_theirs(directory: Path, step: int) -> bool:
@@ -347,7 +353,8 @@ def choose_engines(gpu_plan: list[Planned], cpu_plan: list[Planned], gpu: str,
     """Each run on the GPU engine ``gpu`` or the C engine (``cpu_plan``: the same runs
     planned for ``mujoco``): a run refused by the GPU engine or started on one engine stays
     there, and one started on both goes on on both (its two copies are an engine check, and
-    the host's cores train theirs beside the GPU); the others are split by
+    the host's cores train theirs beside the GPU) unless the C engine's copy continues the
+    GPU's (``--continue-from``: no check; the GPU's own copy goes on); the others are split by
     :func:`cpgjax.costs.split` so that both finish at about the same time (``rates``: the
     C engine's rate per body); a run trained by another study's identical run goes with it."""
     from cpgjax import costs
@@ -361,7 +368,7 @@ def choose_engines(gpu_plan: list[Planned], cpu_plan: list[Planned], gpu: str,
             allowed[g.key] = ("mujoco",)
         elif on_gpu:
             allowed[g.key] = (gpu,)
-            if on_c and c.to_train and g.to_train:
+            if on_c and c.to_train and g.to_train and c.config.continued_from is None:
                 both.add(g.key)
         else:
             allowed[g.key] = (gpu, "mujoco")
@@ -448,37 +455,38 @@ def train(planned: list[Planned], *, budget_minutes=None, quiet=False, chunk=Non
             ex, **{k: v for k, v in (("chunk", chunk), ("checkpoint_every", checkpoint_every)) if v}
         )
         locks = _lock_all([p.folder for p in group])  # one writer per run folder
-        for p in group:
-            rf = folders.RunFolder(p.folder)
-            if not rf.checkpoints.exists() and p.status == "new":
-                _clear(p.folder)
-            if p.source is not None:
-                copy_continued(p)
-            rf.write_config(p.config)
-        parts = [
-            runner.Part(folders.RunFolder(p.folder).checkpoints, p.config.members,
-                        p.config.legacy_fingerprint, continued_from=p.config.continued_from)
-            for p in group
-        ]  # fmt: skip
+        try:  # the locks are released however this ends
+            for p in group:
+                rf = folders.RunFolder(p.folder)
+                if not rf.checkpoints.exists() and p.status == "new":
+                    _clear(p.folder)
+                if p.source is not None:
+                    copy_continued(p)
+                rf.write_config(p.config)
+            parts = [
+                runner.Part(folders.RunFolder(p.folder).checkpoints, p.config.members,
+                            p.config.legacy_fingerprint, continued_from=p.config.continued_from)
+                for p in group
+            ]  # fmt: skip
 
-        def done(i: int, results, group=group) -> None:
-            nonlocal finished
-            p = group[i]
-            if p.status == "finished":
-                return
-            outputs.write_experiment(p.config, p.config.members[0].experiment, p.folder,
-                                     results, None, figures=False)  # fmt: skip
-            p.status = "finished"
-            finished += 1
-            echo(f"  finished: {p.folder}")
+            def done(i: int, results, group=group) -> None:
+                nonlocal finished
+                p = group[i]
+                if p.status == "finished":
+                    return
+                outputs.write_experiment(p.config, p.config.members[0].experiment, p.folder,
+                                         results, None, figures=False)  # fmt: skip
+                p.status = "finished"
+                finished += 1
+                echo(f"  finished: {p.folder}")
 
-        fns = [
-            progress.console(
-                f"{body}: {len(group)} runs", enabled=not quiet, eval_episodes=ex.eval_episodes
-            ),
-            progress.metrics_csv([folders.experiment_folders(p.config, p.folder) for p in group]),
-        ]
-        try:
+            where = [folders.experiment_folders(p.config, p.folder) for p in group]
+            fns = [
+                progress.console(
+                    f"{body}: {len(group)} runs", enabled=not quiet, eval_episodes=ex.eval_episodes
+                ),
+                progress.metrics_csv(where),
+            ]
             runner.run_parts(
                 parts,
                 group[0].config.seed_list,
@@ -648,6 +656,8 @@ def own_pace(p: Planned, here: dict, window: int = PACE_WINDOW) -> tuple[float, 
     start, last = rf.last_host()
     if last is None or not versions.same_host(last, here):
         return None
+    if p.config.continued_from is not None:  # the generations before were another engine's
+        start = max(start, p.config.continued_from["generation"])
     try:
         wall = rf.metrics().wall
     except ValueError:  # a damaged metrics.csv (io.BadFile): no pace, the plan goes on

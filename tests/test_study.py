@@ -1,6 +1,7 @@
 """Studies: several run folders train as one program, each resumable on its own."""
 
 import csv
+import dataclasses
 import json
 from pathlib import Path
 
@@ -364,5 +365,9 @@ def test_a_run_started_on_both_engines_goes_on_on_both(tmp_path, capsys, monkeyp
 
     _started(tmp_path, "warp", 7)
     assert engines() == ["warp"]
-    _started(tmp_path, "mujoco", 3)
+    c = _started(tmp_path, "mujoco", 3)
     assert engines() == ["mujoco", "warp"]
+    # a C copy that continues the GPU's (--continue-from) is no engine check: the GPU's goes on
+    cont = {"engine": "warp", "generation": 2, "fingerprint": "0" * 64}
+    c.write_config(dataclasses.replace(c.config(), continued_from=cont))
+    assert engines() == ["warp"]
