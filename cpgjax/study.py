@@ -704,7 +704,8 @@ def list_runs(planned: list[Planned], rates: dict, echo=print, engines=()) -> No
         if p.to_train and p.elsewhere:
             echo(f"  {p.study}/{p.run.name}: started on another engine ({p.elsewhere}, in "
                  f"{p.folder.parent.parent}); runs of different engines are kept apart, so "
-                 f"{p.config.backend} starts it anew")  # fmt: skip
+                 f"{p.config.backend} starts it anew (--continue-from ENGINE takes an "
+                 "unfinished copy over)")  # fmt: skip
     for engine, (seconds, source) in per_engine.items():
         n = steps.get(engine, 0)
         echo(f"{'all':11} {'':{w}} {engine:7} {'':26} {n:15,} {_hours(seconds):>10}")

@@ -339,7 +339,7 @@ def test_list_names_a_run_started_on_another_engine(tmp_path, capsys):
                        "--out", str(tmp_path)]) == 0  # fmt: skip
     out = capsys.readouterr().out
     assert "strategies/nominal: started on another engine (warp at 7, in " in out
-    assert "so mujoco starts it anew" in out
+    assert "so mujoco starts it anew (--continue-from ENGINE takes an unfinished copy over)" in out
     (again,) = study.plan(experiments.study("strategies"), tmp_path, "warp", "test",
                           only={"nominal"})  # fmt: skip
     assert again.status == "unfinished at 7" and again.elsewhere == ""
