@@ -25,6 +25,14 @@ beside other work: 38.9 s instead of 46.9 s; its chunk in two other pairs of run
 JAX starts its CPU backend, so it holds where cpgjax is imported before JAX has computed
 anything (what the programs do); otherwise XLA's default stays (the same numbers, a slower
 compile).  GPUs ignore it.
+
+:func:`spare_threads` sizes XLA's CPU thread pool at a few threads more than the cores this
+process may use (``NPROC``, which XLA reads for it, unless set already).  A LAPACK call of a
+batch (``eigh`` in CMA-ES's update, one per CMA-ES member) runs its batch on that pool and
+waits for it; where as many such calls run at once as the pool has threads, every thread
+waits and none is left to work (two ``eigh`` of 10 matrices 120 x 120 in one program on a
+2-core CPU: the process hung within 100 calls, jaxlib 0.10.2; with two spare threads, 500
+calls in 29 s).  The pool's size changes no result.
 """
 
 from __future__ import annotations
@@ -84,3 +92,21 @@ def loop_emitters() -> bool:
 
 LOOP = loop_emitters()
 """Whether this process's CPU programs compile with XLA's loop emitters."""
+
+
+SPARE_THREADS = 4
+"""Threads of XLA's CPU pool beyond this process's cores (:func:`spare_threads`)."""
+
+
+def spare_threads() -> int:
+    """Set ``NPROC`` (the size of XLA's CPU thread pool) to this process's cores plus
+    :data:`SPARE_THREADS`, unless it is set already; returns the size XLA will use (where
+    JAX's backends have not started yet)."""
+    if "NPROC" not in os.environ:
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+        os.environ["NPROC"] = str((cores or 1) + SPARE_THREADS)
+    return int(os.environ["NPROC"])
+
+
+POOL = spare_threads()
+"""The size of this process's XLA CPU thread pool."""

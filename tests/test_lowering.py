@@ -54,3 +54,31 @@ def test_loop_emitters_keep_an_evaluation_bit_for_bit():
     theirs = jax.jit(ret, compiler_options=fusion)(theta, jax.random.key(1), sets)
     ours = jax.jit(ret)(theta, jax.random.key(1), sets)
     np.testing.assert_array_equal(np.asarray(theirs), np.asarray(ours))
+
+
+BATCHED_EIGH = """
+import cpgjax.lowering, jax, jax.numpy as jnp
+@jax.jit
+def f(a, b):  # two batched LAPACK calls that can run at once (two CMA-ES members' updates)
+    return sum(x.sum() for x in (*jnp.linalg.eigh(a), *jnp.linalg.eigh(b)))
+x = jax.random.normal(jax.random.key(0), (2, 10, 120, 120))
+a, b = x @ x.transpose(0, 1, 3, 2)
+for i in range(200):
+    f(a + i, b - i).block_until_ready()
+print(cpgjax.lowering.POOL)
+"""
+
+
+def test_batched_lapack_calls_at_once_finish_on_a_small_pool():
+    """Two batched ``eigh`` in one program: on a pool of as many threads as the calls (a
+    2-core CPU) both wait on their own batches and the process hangs; with the spare
+    threads they finish."""
+    import os
+    import subprocess
+    import sys
+
+    env = {k: v for k, v in os.environ.items() if k != "NPROC"}
+    out = subprocess.run([sys.executable, "-c", BATCHED_EIGH], env=env, capture_output=True,
+                         text=True, timeout=300, check=True)  # fmt: skip
+    cores = len(os.sched_getaffinity(0))
+    assert int(out.stdout.split()[-1]) == cores + lowering.SPARE_THREADS
