@@ -227,7 +227,8 @@ def copy_continued(p: Planned) -> None:
         if theirs.finished():
             raise checkpoints.RunError(f"--continue-from: {p.source} has finished since it was "
                                        "planned; nothing copied")  # fmt: skip
-        digest = config_lib.fingerprint(theirs.config())["digest"]
+        source = theirs.config()
+        digest = config_lib.fingerprint(source)["digest"]
 
         def of_theirs(directory: Path, step: int) -> bool:
             meta = checkpoints.read_meta(directory, step)
@@ -249,7 +250,7 @@ def copy_continued(p: Planned) -> None:
         temporary.rename(mine.checkpoints)
         if theirs.metrics_file.exists():
             io.write_bytes(mine.metrics_file, theirs.metrics_file.read_bytes())
-    engine = theirs.config().backend
+    engine = source.backend
     p.config = dataclasses.replace(p.config, continued_from={
         "engine": engine, "generation": generation, "fingerprint": digest})  # fmt: skip
     p.done, p.status, p.source = generation, f"continues {engine} at {generation}", None
