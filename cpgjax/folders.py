@@ -318,13 +318,16 @@ class RunFolder:
             recs = None if found is None else found[1]
         return [r for r in recs or [] if isinstance(r, dict)]
 
-    def last_host(self) -> tuple[int, dict | None]:
+    def last_host(self, run=None) -> tuple[int, dict | None]:
         """``(generation, record)``: from which generation on the host that trained the run
         last trained it, and that host's ``versions.record()`` (a run records a new host where
         anything that changes its numbers or the CPU model changed); ``(0, None)`` where
-        unrecorded."""
+        unrecorded. Given its ``run`` (a :class:`cpgjax.config.RunConfig`), no earlier than
+        the generation it continues another engine's run from: those were that engine's."""
         recs = self.versions()
-        return (int(recs[-1].get("from_generation", 0)), recs[-1]) if recs else (0, None)
+        g0, rec = (int(recs[-1].get("from_generation", 0)), recs[-1]) if recs else (0, None)
+        c = None if run is None else run.continued_from
+        return (g0 if c is None else max(g0, c["generation"])), rec
 
     # -- writing (the writer holds the folder's lock) --------------------------------------
 

@@ -440,9 +440,7 @@ def _last_host(r: Record) -> tuple[int, str]:
     device where unrecorded)."""
     from cpgjax import folders
 
-    g0, rec = folders.RunFolder(r.folder).last_host()
-    if r.run.continued_from is not None:  # the generations before were another engine's
-        g0 = max(g0, r.run.continued_from["generation"])
+    g0, rec = folders.RunFolder(r.folder).last_host(r.run)
     if rec is None:
         return g0, r.summary.device if r.summary else "—"
     if r.run.backend == "mujoco":

@@ -654,11 +654,9 @@ def own_pace(p: Planned, here: dict, window: int = PACE_WINDOW) -> tuple[float, 
     rf = folders.RunFolder(p.folder)
     if not p.done or not rf.metrics_file.exists():
         return None
-    start, last = rf.last_host()
+    start, last = rf.last_host(p.config)
     if last is None or not versions.same_host(last, here):
         return None
-    if p.config.continued_from is not None:  # the generations before were another engine's
-        start = max(start, p.config.continued_from["generation"])
     try:
         wall = rf.metrics().wall
     except ValueError:  # a damaged metrics.csv (io.BadFile): no pace, the plan goes on
