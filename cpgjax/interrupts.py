@@ -8,19 +8,31 @@ goes on), by one that only records the request.  The programs look at
 checkpoint and stops), the command line between its phases.  SIGTERM, what a cluster
 scheduler sends before SIGKILL, is treated the same way.  A second signal ends the
 process at once (``os._exit``), like a kill: a run resumes from its last checkpoint.
+
+Python runs a signal handler only on the main thread, between two of its instructions: while
+the main thread waits in JAX's C++ for a chunk (minutes on a small CPU) it is held back, and
+Ctrl-C seemed to do nothing.  So :func:`install` also points Python's wakeup fd at a pipe
+that a watcher thread reads: the C-level handler writes the signal's number there at once,
+and the watcher acknowledges it (and ends the process on the second) while the chunk runs.
+Whichever of the two sees a signal first acts on it, once.
 """
 
 from __future__ import annotations
 
 import contextlib
 import os
+import select
 import signal
 import sys
+import threading
 
 SIGNALS = ("SIGINT", "SIGTERM")
 EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
 _requested: list[str] = []
 _installed: list[dict] = []
+_watchers: list[tuple] = []  # (thread, previous wakeup fd, its done fd, every fd)
+_seen = {"handler": 0, "watcher": 0, "acted": 0}
+_lock = threading.RLock()  # a handler may run inside another on the main thread
 
 
 class Stopped(Exception):
@@ -57,7 +69,22 @@ def describe(name: str) -> str:
 
 
 def _handle(signum, frame):
-    name = signal.Signals(signum).name
+    _delivered("handler", signal.Signals(signum).name)
+
+
+def _delivered(observer: str, name: str) -> None:
+    """One delivery of ``name``, seen by the handler or the watcher: both see every one
+    (the handler later, and once for several of one signal while held back), so each
+    counts what it saw, and the first to see the n-th delivery acts on it."""
+    with _lock:
+        _seen[observer] += 1
+        if _seen[observer] > _seen["acted"]:
+            _seen["acted"] = _seen[observer]
+            _record(name)
+
+
+def _record(name: str) -> None:
+    """A signal arrived: the first one is a request, the second ends the process now."""
     if _requested:
         sys.stderr.write(
             f"\ncpgjax: {name} again: stopping now (resume from the last checkpoint)\n"
@@ -70,8 +97,44 @@ def _handle(signum, frame):
     sys.stderr.flush()
 
 
+def _watch(signals_r: int, done_r: int, previous: int) -> None:
+    """The watcher thread: act on each of :data:`SIGNALS` as its byte arrives; pass any
+    other signal's byte on to the wakeup fd that was there before (an event loop's)."""
+    names = {getattr(signal, s).value: s for s in SIGNALS}
+    while True:
+        ready, _, _ = select.select([signals_r, done_r], [], [])
+        if done_r in ready:
+            return
+        for byte in os.read(signals_r, 64):
+            if byte in names:
+                _delivered("watcher", names[byte])
+            elif previous >= 0:
+                with contextlib.suppress(OSError):
+                    os.write(previous, bytes([byte]))
+
+
+def _start_watcher() -> None:
+    signals_r, signals_w = os.pipe()
+    done_r, done_w = os.pipe()
+    os.set_blocking(signals_w, False)
+    previous = signal.set_wakeup_fd(signals_w, warn_on_full_buffer=False)
+    thread = threading.Thread(target=_watch, args=(signals_r, done_r, previous),
+                              name="cpgjax-signals", daemon=True)  # fmt: skip
+    thread.start()
+    _watchers.append((thread, previous, done_w, (signals_r, signals_w, done_r, done_w)))
+
+
+def _stop_watcher() -> None:
+    thread, previous, done_w, fds = _watchers.pop()
+    signal.set_wakeup_fd(previous)
+    os.write(done_w, b"x")
+    thread.join()
+    for fd in fds:
+        os.close(fd)
+
+
 def install() -> bool:
-    """Install the handlers (main thread only; False elsewhere).  Idempotent."""
+    """Install the handlers and the watcher (main thread only; False elsewhere).  Idempotent."""
     if _installed:
         return True
     try:
@@ -79,15 +142,18 @@ def install() -> bool:
     except ValueError:  # not the main thread
         return False
     _installed.append(old)
+    _start_watcher()
     return True
 
 
 def uninstall() -> None:
-    """Restore the handlers :func:`install` replaced and forget any request."""
+    """Restore the handlers and wakeup fd :func:`install` replaced and forget any request."""
     if _installed:
+        _stop_watcher()
         for s, h in _installed.pop().items():
             signal.signal(getattr(signal, s), h)
     _requested.clear()
+    _seen.update(handler=0, watcher=0, acted=0)
 
 
 def requested() -> str | None:
