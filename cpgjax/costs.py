@@ -28,8 +28,9 @@ worlds`` (one H200, 100-step episodes of Half Cheetah, deterministic off).  Agai
 (benchmarks/README.md, "Studies on one GPU host"): on the H200, 2,600 worlds trained at the
 model's 2.4 s a generation in their fast stretches; on one H100, 5,000 worlds at 4.9 s
 against its 2.8, and stretches of 50 generations ran 4x slower again (not yet explained),
-so a projection for warp is a lower bound; a run's own pace on the same host, printed
-beside it by ``--list``, is the better guide."""
+and on another H100 2,400 worlds at 4.5 s against its 2.34, with no slow stretch; so a
+projection for warp is a lower bound (about 1.9x under on an H100); a run's own pace on
+the same host, printed beside it by ``--list``, is the better guide."""
 
 C_TRAINING_SHARE = 0.85
 """The training rate over the probe's physics rate (the rest of the wall time: the
