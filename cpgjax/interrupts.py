@@ -31,7 +31,7 @@ EXIT_CODES = {"SIGINT": 130, "SIGTERM": 143}
 _requested: list[str] = []
 _installed: list[dict] = []
 _watchers: list[tuple] = []  # (thread, previous wakeup fd, its done fd, every fd)
-_seen = {"handler": 0, "watcher": 0, "acted": 0}
+_seen = {"handler": 0, "watcher": 0}
 _lock = threading.RLock()  # a handler may run inside another on the main thread
 
 
@@ -78,8 +78,8 @@ def _delivered(observer: str, name: str) -> None:
     counts what it saw, and the first to see the n-th delivery acts on it."""
     with _lock:
         _seen[observer] += 1
-        if _seen[observer] > _seen["acted"]:
-            _seen["acted"] = _seen[observer]
+        other = "watcher" if observer == "handler" else "handler"
+        if _seen[observer] > _seen[other]:
             _record(name)
 
 
@@ -153,7 +153,7 @@ def uninstall() -> None:
         for s, h in _installed.pop().items():
             signal.signal(getattr(signal, s), h)
     _requested.clear()
-    _seen.update(handler=0, watcher=0, acted=0)
+    _seen.update(handler=0, watcher=0)
 
 
 def requested() -> str | None:
