@@ -14,6 +14,8 @@ import sys
 import textwrap
 import threading
 
+import pytest
+
 from cpgjax import interrupts
 
 CHILD = textwrap.dedent(
@@ -38,8 +40,10 @@ CHILD = textwrap.dedent(
 )
 
 
-def _child():
-    """The child, and a function that returns its next non-empty line of stderr."""
+@pytest.fixture
+def child():
+    """The child, and a function that returns its next non-empty line of stderr; the child
+    is killed at teardown whatever the test did."""
     proc = subprocess.Popen(
         [sys.executable, "-c", CHILD],
         stdin=subprocess.PIPE,
@@ -50,35 +54,29 @@ def _child():
     lines = queue.Queue()
     threading.Thread(target=lambda: [lines.put(x.strip()) for x in proc.stderr if x.strip()],
                      daemon=True).start()  # fmt: skip
-    return proc, lambda: lines.get(timeout=60)  # a bound, so that a failure ends
+    yield proc, lambda: lines.get(timeout=60)  # a bound, so that a failure ends
+    proc.kill()
+    proc.wait()
 
 
-def test_a_signal_is_acknowledged_and_a_second_ends_the_process_while_blocked_in_c():
-    proc, line = _child()
-    try:
-        assert line() == "blocking"
-        proc.send_signal(signal.SIGINT)
-        assert line() == "cpgjax: Ctrl-C: stopping at the next safe point (Ctrl-C again: now)"
-        proc.send_signal(signal.SIGTERM)  # the main thread is still waiting: the mutex is held
-        assert proc.wait(timeout=60) == interrupts.EXIT_CODES["SIGTERM"]
-        assert line() == "cpgjax: SIGTERM again: stopping now (resume from the last checkpoint)"
-    finally:
-        proc.kill()
-        proc.wait()
+def test_a_signal_is_acknowledged_and_a_second_ends_the_process_while_blocked_in_c(child):
+    proc, line = child
+    assert line() == "blocking"
+    proc.send_signal(signal.SIGINT)
+    assert line() == "cpgjax: Ctrl-C: stopping at the next safe point (Ctrl-C again: now)"
+    proc.send_signal(signal.SIGTERM)  # the main thread is still waiting: the mutex is held
+    assert proc.wait(timeout=60) == interrupts.EXIT_CODES["SIGTERM"]
+    assert line() == "cpgjax: SIGTERM again: stopping now (resume from the last checkpoint)"
 
 
-def test_the_request_is_there_when_the_main_thread_returns():
-    proc, line = _child()
-    try:
-        assert line() == "blocking"
-        proc.send_signal(signal.SIGTERM)
-        assert line() == "cpgjax: SIGTERM: stopping at the next safe point (SIGTERM again: now)"
-        proc.stdin.close()  # the helper lets go of the mutex
-        assert line() == "unblocked SIGTERM"  # recorded once (the watcher's), not ended
-        assert proc.wait(timeout=60) == 0
-    finally:
-        proc.kill()
-        proc.wait()
+def test_the_request_is_there_when_the_main_thread_returns(child):
+    proc, line = child
+    assert line() == "blocking"
+    proc.send_signal(signal.SIGTERM)
+    assert line() == "cpgjax: SIGTERM: stopping at the next safe point (SIGTERM again: now)"
+    proc.stdin.close()  # the helper lets go of the mutex
+    assert line() == "unblocked SIGTERM"  # recorded once (the watcher's), not ended
+    assert proc.wait(timeout=60) == 0
 
 
 def test_uninstall_gives_back_the_wakeup_fd_it_found():
