@@ -8,8 +8,9 @@
 # GPU_STUDY for what is left.
 #   bash benchmarks/gpu_campaign.sh PHASE OUTDIR
 # Studies live in /tmp/host_results on the host while it stays warm (copied from the tree's
-# results/ the first time); every call brings them back as OUTDIR/results.tar.xz.part*: put
-# them back under results/ and commit them after every call.  MIN: each program's budget in minutes.
+# results/ the first time); every call brings back the run folders it wrote as
+# OUTDIR/results.tar.part*: `bash benchmarks/gpu_import.sh OUTDIR` puts them back under
+# results/; commit them after every call.  MIN: each program's budget in minutes.
 # OUTDIR/monitor.csv: seconds into the call, the host's load, then the GPU's SM and memory clocks
 # (MHz), utilisation, memory used, power, temperature and active throttle reasons, every 10 s.
 set -u
@@ -17,6 +18,7 @@ phase=$1; out=${2:-/tmp/out}; mkdir -p "$out"
 export PYTHONUNBUFFERED=1 PYTHONPATH="$(pwd)${PYTHONPATH:+:$PYTHONPATH}" MUJOCO_GL=egl
 cores=$(nproc); hr=/tmp/host_results; min=${MIN:-8}
 [ -d "$hr" ] || cp -r results "$hr"
+stamp=$(mktemp)  # this call's start: a run folder with a file newer than it was written now
 python3 -m cpgjax.versions > "$out/versions.txt" 2>&1
 s=$(date +%s)
 gpu() { taskset -c 0-3 "$@"; }
@@ -86,8 +88,16 @@ if [ -n "${cpu:-}" ]; then
   wait "$cpu"
   echo "cpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/cpu_study.log"
 fi
-# one archive (a deep folder does not come back), in parts under the 16 MiB a file may bring:
-# cat OUTDIR/results.tar.xz.part* | tar -xJ -C DIR
-rm -f "$out"/results.tar.xz.part*
-XZ_OPT=-T0 tar -cJ -C "$hr" . | split -b 15m -d - "$out/results.tar.xz.part"
-[ "${PIPESTATUS[0]}" = 0 ] || echo "tar of $hr failed: the parts are incomplete" >&2
+# the run folders (those holding a config.json) this call wrote, whole, in one archive (a
+# deep folder does not come back) in parts under the 16 MiB a file may bring; uncompressed
+# (their checkpoints are compressed already: the 8 warp runs of a call come to about 5 MB):
+# cat OUTDIR/results.tar.part* | tar -x -C DIR
+rm -f "$out"/results.tar.part*
+(cd "$hr" && find . -name config.json -printf '%h\n' | while read -r run; do
+   [ -n "$(find "$run" -newer "$stamp" -type f -print -quit)" ] && echo "$run"
+ done) > "$out/written.txt"
+if [ -s "$out/written.txt" ]; then
+  tar -c -C "$hr" -T "$out/written.txt" | split -b 15m -d - "$out/results.tar.part"
+  [ "${PIPESTATUS[0]}" = 0 ] || echo "tar of $hr failed: the parts are incomplete" >&2
+fi
+rm -f "$stamp"
