@@ -88,14 +88,23 @@ if [ -n "${cpu:-}" ]; then
   wait "$cpu"
   echo "cpu study exit $? after $(( $(date +%s) - s )) s" >> "$out/cpu_study.log"
 fi
-# the run folders (those holding a config.json) this call wrote, whole, in one archive (a
-# deep folder does not come back) in parts under the 16 MiB a file may bring; uncompressed
+# the run folders (cpgjax.folders.find) this call wrote, whole, in one archive (a deep
+# folder does not come back) in parts under the 16 MiB a file may bring; uncompressed
 # (their checkpoints are compressed already: the 8 warp runs of a call come to about 5 MB):
 # cat OUTDIR/results.tar.part* | tar -x -C DIR
 rm -f "$out"/results.tar.part*
-(cd "$hr" && find . -name config.json -printf '%h\n' | while read -r run; do
-   [ -n "$(find "$run" -newer "$stamp" -type f -print -quit)" ] && echo "$run"
- done) > "$out/written.txt"
+python3 - "$hr" "$stamp" > "$out/written.txt" <<'PY'
+import os
+import sys
+from pathlib import Path
+
+from cpgjax import folders
+
+root, since = Path(sys.argv[1]), os.stat(sys.argv[2]).st_mtime_ns
+for rf, _ in folders.find([root]):
+    if any(p.is_file() and p.stat().st_mtime_ns > since for p in rf.path.rglob("*")):
+        print(rf.path.relative_to(root))
+PY
 if [ -s "$out/written.txt" ]; then
   tar -c -C "$hr" -T "$out/written.txt" | split -b 15m -d - "$out/results.tar.part"
   [ "${PIPESTATUS[0]}" = 0 ] || echo "tar of $hr failed: the parts are incomplete" >&2
